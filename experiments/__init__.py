@@ -1,0 +1,1 @@
+"""Headless experiment scripts behind the ``srm`` command, and the calibration notebook."""

@@ -1,0 +1,1 @@
+"""The SRM digital twin: MJCF model, hysteretic element, pneumatics, CC reduction, sensors."""

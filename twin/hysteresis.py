@@ -1,0 +1,236 @@
+"""The plugin-style hysteretic joint element: a registry of element types, configured from the MJCF.
+
+The element is shaped like a MuJoCo engine plugin with the passive-force capability. Each type
+declares its parameters per joint (``param_names``) and its state size per joint (``nstate``),
+reads its configuration from the model's ``<custom>`` entries (so the XML alone describes the twin),
+and implements
+
+- ``reset(qpos)``: the initial state, virgin (no hysteretic memory), at the current joint angles;
+- ``advance(state, qpos)``: the state update over one physics step, driven by the joint increments
+  since the last call (the last angle is the final state entry of every joint);
+- ``compute(state, qpos, qvel)``: the joint torques the element applies (N m).
+
+All arrays carry any number of leading batch dimensions: ``qpos`` is ``(..., njoint)``, ``state`` is
+``(..., njoint, nstate)``. The elements are rate independent: they see the joint path, not time.
+
+Per physics step the twin calls ``advance`` and then ``compute`` before ``mujoco.mj_step``; the
+native plugin (issue 9) mirrors exactly this order.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import ClassVar
+
+import mujoco
+import numpy as np
+
+from twin.params import SRMParams
+
+TYPE_TEXT = "srm_hysteresis/type"  # <custom><text>: the element type's registry name
+JOINT_PREFIX = "srm_hysteresis/"  # <custom><numeric name="srm_hysteresis/<joint>">: its parameters
+
+_REGISTRY: dict[str, type[HysteresisElement]] = {}
+
+
+def register(cls: type[HysteresisElement]) -> type[HysteresisElement]:
+    """Class decorator: make an element type available by its ``type_name``."""
+    _REGISTRY[cls.type_name] = cls
+    return cls
+
+
+def element_types() -> tuple[str, ...]:
+    """Names of the registered element types."""
+    return tuple(_REGISTRY)
+
+
+class HysteresisElement(ABC):
+    """One hysteretic element per joint, vectorised over joints and batch dimensions."""
+
+    type_name: ClassVar[str]
+    param_names: ClassVar[tuple[str, ...]]
+
+    def __init__(self, params: np.ndarray) -> None:
+        params = np.asarray(params, dtype=float)
+        if params.ndim != 2 or params.shape[1] != self.nparam(params):
+            raise ValueError(
+                f"{self.type_name}: expected params of shape (njoint, {self.nparam(params)}), "
+                f"got {params.shape}"
+            )
+        if not np.all(np.isfinite(params)):
+            raise ValueError(f"{self.type_name}: parameters must be finite")
+        self.params = params
+        self.njoint = params.shape[0]
+
+    def nparam(self, params: np.ndarray) -> int:
+        return len(self.param_names)
+
+    @property
+    @abstractmethod
+    def nstate(self) -> int:
+        """State entries per joint (the last one is the joint angle at the previous step)."""
+
+    def reset(self, qpos: np.ndarray) -> np.ndarray:
+        qpos = np.asarray(qpos, dtype=float)
+        state = np.zeros((*qpos.shape, self.nstate))
+        state[..., -1] = qpos
+        return state
+
+    @abstractmethod
+    def advance(self, state: np.ndarray, qpos: np.ndarray) -> None:
+        """Update ``state`` in place for the joint increment ``qpos - state[..., -1]``."""
+
+    @abstractmethod
+    def compute(self, state: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
+        """Joint torques (N m), ``(..., njoint)``."""
+
+    @abstractmethod
+    def restoring_moment(self, state: np.ndarray) -> np.ndarray:
+        """The hysteretic restoring moment per joint (N m), the negative of ``compute``."""
+
+
+@register
+class BoucWen(HysteresisElement):
+    """Asymmetric generalised Bouc-Wen element (Song & Der Kiureghian, J. Eng. Mech. 132(6), 2006).
+
+    With u the dimensionless hysteretic variable of a joint, q its angle, q_y its yield rotation:
+
+        du/dq = (1/q_y) [A - |u|^n psi],
+        psi = b0 + b1 sgn(dq u) + b2 sgn(q dq) + b3 sgn(q u) + b4 sgn(dq) + b5 sgn(u) + b6 sgn(q),
+
+    and the restoring moment is k_h q_y u. b0, b1 are the classic gamma and beta; b2..b6 break the
+    loop's two-fold rotational symmetry (b4, b5 make the positive and negative branches saturate at
+    different levels). Integrated explicitly in the joint increment of each physics step.
+    """
+
+    type_name = "bouc_wen"
+    param_names = ("k_h", "q_y", "A", "n", "b0", "b1", "b2", "b3", "b4", "b5", "b6")
+
+    @property
+    def nstate(self) -> int:
+        return 2  # u, q_prev
+
+    def advance(self, state: np.ndarray, qpos: np.ndarray) -> None:
+        p = self.params
+        u = state[..., 0]
+        dq = qpos - state[..., 1]
+        sdq, su, sq = np.sign(dq), np.sign(u), np.sign(qpos)
+        psi = (
+            p[:, 4]
+            + p[:, 5] * sdq * su
+            + p[:, 6] * sq * sdq
+            + p[:, 7] * sq * su
+            + p[:, 8] * sdq
+            + p[:, 9] * su
+            + p[:, 10] * sq
+        )
+        state[..., 0] = u + dq / p[:, 1] * (p[:, 2] - np.abs(u) ** p[:, 3] * psi)
+        state[..., 1] = qpos
+
+    def restoring_moment(self, state: np.ndarray) -> np.ndarray:
+        p = self.params
+        return p[:, 0] * p[:, 1] * state[..., 0]
+
+    def compute(self, state: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
+        return -self.restoring_moment(state)
+
+
+@register
+class PrandtlIshlinskii(HysteresisElement):
+    """Prandtl-Ishlinskii element: a weighted sum of stop operators (Brokate & Sprekels 1996).
+
+    Each stop operator s_j follows the joint increment and is clipped to [-r_j, r_j]
+    (elastic-perfectly-plastic); the restoring moment is k_h sum_j w_j s_j. Symmetric by
+    construction, a rate-independent contrast to the asymmetric Bouc-Wen default.
+    Parameters per joint: k_h, then m thresholds r_j (rad), then m weights w_j.
+    """
+
+    type_name = "prandtl_ishlinskii"
+    param_names = ("k_h", "r_j...", "w_j...")
+
+    def nparam(self, params: np.ndarray) -> int:
+        ncol = params.shape[1] if params.ndim == 2 else 0
+        if ncol < 3 or (ncol - 1) % 2:
+            return -1  # forces the shape error in __init__
+        return ncol
+
+    def __init__(self, params: np.ndarray) -> None:
+        super().__init__(params)
+        m = (self.params.shape[1] - 1) // 2
+        self.nop = m
+        self.r = self.params[:, 1 : 1 + m]
+        self.w = self.params[:, 1 + m :]
+        if np.any(self.r <= 0):
+            raise ValueError("prandtl_ishlinskii: thresholds must be positive")
+
+    @property
+    def nstate(self) -> int:
+        return self.nop + 1
+
+    def advance(self, state: np.ndarray, qpos: np.ndarray) -> None:
+        dq = qpos - state[..., -1]
+        s = state[..., :-1] + dq[..., None]
+        state[..., :-1] = np.clip(s, -self.r, self.r)
+        state[..., -1] = qpos
+
+    def restoring_moment(self, state: np.ndarray) -> np.ndarray:
+        return self.params[:, 0] * np.sum(self.w * state[..., :-1], axis=-1)
+
+    def compute(self, state: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
+        return -self.restoring_moment(state)
+
+
+def joint_params(params: SRMParams) -> tuple[str, np.ndarray]:
+    """The element type and its per-joint parameter rows for a parameter set (N rows).
+
+    The physical parameters are per unit length (curvature); the joint-level ones follow from the
+    segment length ds: k_h = ratio E I / ds (N m/rad), yield rotation q_y = kappa_y ds (rad).
+    """
+    h = params.hysteresis
+    ds = params.segment_length
+    n = params.simulation.n_links
+    k_h = h.stiffness_ratio * params.bending_stiffness / ds
+    if h.type == "bouc_wen":
+        row = [k_h, h.yield_curvature * ds, h.bw_A, h.bw_n, *h.bw_beta]
+    elif h.type == "prandtl_ishlinskii":
+        row = [k_h, *(r * ds for r in h.pi_thresholds), *h.pi_weights]
+    else:
+        return h.type, np.zeros((n, 0))
+    return h.type, np.tile(np.asarray(row, dtype=float), (n, 1))
+
+
+def make_element(type_name: str, params: np.ndarray) -> HysteresisElement:
+    """Instantiate a registered element type."""
+    try:
+        cls = _REGISTRY[type_name]
+    except KeyError:
+        raise ValueError(
+            f"unknown hysteresis element type {type_name!r}; registered: {element_types()}"
+        ) from None
+    return cls(params)
+
+
+def from_model(model: mujoco.MjModel) -> tuple[HysteresisElement | None, np.ndarray]:
+    """Read the element declared in a compiled model's ``<custom>`` section.
+
+    Returns the element (None for type ``none`` or no declaration) and the dof address of each
+    joint that carries one, in joint order.
+    """
+    try:
+        type_name = model.text(TYPE_TEXT).data
+    except KeyError:
+        return None, np.zeros(0, dtype=int)
+    if type_name == "none":
+        return None, np.zeros(0, dtype=int)
+    rows, dofs = [], []
+    for j in range(model.njnt):
+        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j)
+        try:
+            numeric = model.numeric(JOINT_PREFIX + name)
+        except KeyError:
+            continue
+        rows.append(np.array(numeric.data, dtype=float))
+        dofs.append(model.jnt_dofadr[j])
+    if not rows:
+        raise ValueError(f"hysteresis type {type_name!r} declared but no joint has parameters")
+    return make_element(type_name, np.stack(rows)), np.asarray(dofs, dtype=int)

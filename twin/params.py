@@ -1,0 +1,357 @@
+"""Typed, frozen parameters of the twin, loaded from TOML with range checks (models/srm.toml)."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
+DEFAULT_PARAMS_PATH = MODELS_DIR / "srm.toml"
+BAR = 1.0e5  # Pa per bar
+
+INF = math.inf
+
+
+class ParameterError(ValueError):
+    """A parameter file holds an unknown key, a wrong type or a value outside its allowed range."""
+
+
+def _f(lo: float, hi: float, *, lo_open: bool = False, unit: str = "") -> Any:
+    return field(metadata={"range": (lo, hi), "lo_open": lo_open, "unit": unit})
+
+
+@dataclass(frozen=True)
+class Geometry:
+    length: float = _f(0.0, INF, lo_open=True, unit="m")
+    outer_radius: float = _f(0.0, INF, lo_open=True, unit="m")
+    chamber_radius: float = _f(0.0, INF, lo_open=True, unit="m")
+    chamber_offset: float = _f(0.0, INF, lo_open=True, unit="m")
+    n_chambers: int = _f(3, 64)
+    n_groups: int = _f(3, 3)
+
+    def __post_init__(self) -> None:
+        if self.chamber_offset + self.chamber_radius >= self.outer_radius:
+            raise ParameterError(
+                "geometry.chamber_offset + chamber_radius must be < outer_radius, got "
+                f"{self.chamber_offset} + {self.chamber_radius} >= {self.outer_radius}"
+            )
+        if self.n_chambers % self.n_groups:
+            raise ParameterError(
+                f"geometry.n_chambers must be a multiple of n_groups={self.n_groups}, "
+                f"got {self.n_chambers}"
+            )
+
+
+@dataclass(frozen=True)
+class Material:
+    density: float = _f(0.0, INF, lo_open=True, unit="kg/m^3")
+    youngs_modulus: float = _f(0.0, INF, lo_open=True, unit="Pa")
+    damping: float = _f(0.0, INF, lo_open=True, unit="N m s/rad")
+    stiffness_quadratic: float = _f(-1.0, 1.0)
+    stiffness_cubic: float = _f(0.0, 10.0)
+
+
+@dataclass(frozen=True)
+class Mounting:
+    gravity: float = _f(0.0, 100.0, unit="m/s^2")
+
+
+@dataclass(frozen=True)
+class Simulation:
+    n_links: int = _f(4, 400)
+    timestep: float = _f(0.0, 0.01, lo_open=True, unit="s")
+    compensate_numerical_damping: bool
+
+
+@dataclass(frozen=True)
+class Pneumatics:
+    pressure_max: float = _f(0.0, 10.0, lo_open=True, unit="bar")
+    command_limit: float = _f(0.0, 10.0, lo_open=True, unit="bar")
+    regulator_time_constant: float = _f(0.0, 10.0, lo_open=True, unit="s")
+    gain_efficiency: float = _f(0.0, 2.0, lo_open=True)
+
+    def __post_init__(self) -> None:
+        if self.command_limit > self.pressure_max:
+            raise ParameterError(
+                "pneumatics.command_limit must be <= pressure_max, got "
+                f"{self.command_limit} > {self.pressure_max}"
+            )
+
+
+HYSTERESIS_TYPES = ("bouc_wen", "prandtl_ishlinskii", "none")
+
+
+@dataclass(frozen=True)
+class Hysteresis:
+    type: str
+    stiffness_ratio: float = _f(0.0, 0.9)
+    yield_curvature: float = _f(0.0, INF, lo_open=True, unit="1/m")
+    bw_A: float = _f(0.0, 10.0, lo_open=True)
+    bw_n: float = _f(1.0, 4.0)
+    bw_beta: tuple[float, ...]
+    pi_thresholds: tuple[float, ...]
+    pi_weights: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        if self.type not in HYSTERESIS_TYPES:
+            raise ParameterError(
+                f"hysteresis.type must be one of {HYSTERESIS_TYPES}, got {self.type!r}"
+            )
+        if len(self.bw_beta) != 7:
+            raise ParameterError(
+                f"hysteresis.bw_beta must hold 7 values (beta_0..beta_6), got {len(self.bw_beta)}"
+            )
+        if self.bw_beta[0] + self.bw_beta[1] - sum(abs(b) for b in self.bw_beta[2:]) <= 0:
+            raise ParameterError(
+                "hysteresis.bw_beta must satisfy beta_0 + beta_1 > sum |beta_2..beta_6| "
+                f"(bounded loop on every branch), got {list(self.bw_beta)}"
+            )
+        if len(self.pi_thresholds) != len(self.pi_weights) or not self.pi_thresholds:
+            raise ParameterError(
+                "hysteresis.pi_thresholds and pi_weights must be non-empty and of equal length, "
+                f"got {len(self.pi_thresholds)} and {len(self.pi_weights)}"
+            )
+        if any(r <= 0 for r in self.pi_thresholds) or any(w < 0 for w in self.pi_weights):
+            raise ParameterError(
+                "hysteresis.pi_thresholds must be > 0 (1/m) and pi_weights >= 0, got "
+                f"{list(self.pi_thresholds)} and {list(self.pi_weights)}"
+            )
+
+
+@dataclass(frozen=True)
+class Sensor:
+    rate: float = _f(1.0, 1000.0, unit="Hz")
+    angle_noise: float = _f(0.0, 0.1, unit="rad")
+    velocity_cutoff: float = _f(0.0, 500.0, lo_open=True, unit="Hz")
+
+
+@dataclass(frozen=True)
+class SRMParams:
+    """All physical parameters of the twin (models/srm.toml)."""
+
+    geometry: Geometry
+    material: Material
+    mounting: Mounting
+    simulation: Simulation
+    pneumatics: Pneumatics
+    hysteresis: Hysteresis
+    sensor: Sensor
+
+    def __post_init__(self) -> None:
+        substeps = 1.0 / (self.sensor.rate * self.simulation.timestep)
+        if abs(substeps - round(substeps)) > 1e-9 * substeps:
+            raise ParameterError(
+                "sensor.rate x simulation.timestep must divide one sample period into an integer "
+                f"number of physics steps, got 1/({self.sensor.rate} x {self.simulation.timestep})"
+                f" = {substeps}"
+            )
+        if self.sensor.velocity_cutoff >= self.sensor.rate / 2:
+            raise ParameterError(
+                f"sensor.velocity_cutoff must be < rate/2 = {self.sensor.rate / 2} Hz, "
+                f"got {self.sensor.velocity_cutoff}"
+            )
+
+    # Derived section properties (the rod of paper II.B, Assumption 1).
+    @property
+    def chamber_area(self) -> float:
+        """Area of one chamber (m^2)."""
+        return math.pi * self.geometry.chamber_radius**2
+
+    @property
+    def section_area(self) -> float:
+        """Solid area of the cross-section: the disc less its chamber holes (m^2)."""
+        g = self.geometry
+        return math.pi * g.outer_radius**2 - g.n_chambers * self.chamber_area
+
+    @property
+    def second_moment(self) -> float:
+        """Second moment of area of the section with its chamber holes (m^4), any bending plane.
+
+        The holes lie uniformly on a circle, so sum(sin^2) = n/2 and I is isotropic.
+        """
+        g = self.geometry
+        hole_own = g.n_chambers * math.pi * g.chamber_radius**4 / 4.0
+        hole_offset = self.chamber_area * g.chamber_offset**2 * g.n_chambers / 2.0
+        return math.pi * g.outer_radius**4 / 4.0 - hole_own - hole_offset
+
+    @property
+    def bending_stiffness(self) -> float:
+        """E I (N m^2)."""
+        return self.material.youngs_modulus * self.second_moment
+
+    @property
+    def mass_per_length(self) -> float:
+        """Linear density mu (kg/m)."""
+        return self.material.density * self.section_area
+
+    @property
+    def mass(self) -> float:
+        """Total rod mass (kg)."""
+        return self.mass_per_length * self.geometry.length
+
+    @property
+    def segment_length(self) -> float:
+        """ds = L / N (m)."""
+        return self.geometry.length / self.simulation.n_links
+
+    @property
+    def pneumatic_gain(self) -> float:
+        """gamma (N m/bar): chamber area x lever arm x chambers per group x efficiency."""
+        g = self.geometry
+        per_group = g.n_chambers // g.n_groups
+        return (
+            self.chamber_area * g.chamber_offset * per_group * BAR * self.pneumatics.gain_efficiency
+        )
+
+    @property
+    def substeps(self) -> int:
+        """Physics steps per sensor sample."""
+        return round(1.0 / (self.sensor.rate * self.simulation.timestep))
+
+    def replace(self, **sections: dict[str, Any]) -> SRMParams:
+        """A copy with some fields changed, e.g. ``replace(hysteresis={"type": "none"})``."""
+        return from_dict(_merge(to_dict(self), sections))
+
+    def digest(self) -> str:
+        """A short hash of every parameter, recorded with data sets and checkpoints."""
+        blob = json.dumps(to_dict(self), sort_keys=True).encode()
+        return hashlib.sha256(blob).hexdigest()[:16]
+
+
+_SECTION_TYPES = {
+    "geometry": Geometry,
+    "material": Material,
+    "mounting": Mounting,
+    "simulation": Simulation,
+    "pneumatics": Pneumatics,
+    "hysteresis": Hysteresis,
+    "sensor": Sensor,
+}
+
+
+def _check_field(section: str, f: dataclasses.Field, value: Any) -> Any:
+    name = f"{section}.{f.name}"
+    kind = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", str(f.type))
+    if kind == "bool":
+        if not isinstance(value, bool):
+            raise ParameterError(f"{name} must be true or false, got {value!r}")
+        return value
+    if kind == "str":
+        if not isinstance(value, str):
+            raise ParameterError(f"{name} must be a string, got {value!r}")
+        return value
+    if kind.startswith("tuple"):
+        if not isinstance(value, list | tuple) or not all(
+            isinstance(v, int | float) and not isinstance(v, bool) for v in value
+        ):
+            raise ParameterError(f"{name} must be a list of numbers, got {value!r}")
+        return tuple(float(v) for v in value)
+    if kind == "int":
+        if not isinstance(value, int) or isinstance(value, bool):
+            raise ParameterError(f"{name} must be an integer, got {value!r}")
+    elif isinstance(value, bool) or not isinstance(value, int | float):
+        raise ParameterError(f"{name} must be a number, got {value!r}")
+    elif not math.isfinite(value):
+        raise ParameterError(f"{name} must be finite, got {value!r}")
+    lo, hi = f.metadata["range"]
+    lo_open = f.metadata["lo_open"]
+    unit = f.metadata["unit"]
+    bad_lo = value <= lo if lo_open else value < lo
+    if bad_lo or value > hi:
+        bracket = "(" if lo_open else "["
+        raise ParameterError(
+            f"{name} = {value!r} is out of range: allowed {bracket}{lo}, {hi}] {unit}".rstrip()
+        )
+    return float(value) if kind == "float" else value
+
+
+def from_dict(data: dict[str, Any]) -> SRMParams:
+    """Build validated parameters from a nested mapping (the TOML's tables)."""
+    unknown = set(data) - set(_SECTION_TYPES)
+    if unknown:
+        raise ParameterError(
+            f"unknown parameter section(s) {sorted(unknown)}; allowed {sorted(_SECTION_TYPES)}"
+        )
+    missing = set(_SECTION_TYPES) - set(data)
+    if missing:
+        raise ParameterError(f"missing parameter section(s) {sorted(missing)}")
+    sections = {}
+    for sec, cls in _SECTION_TYPES.items():
+        table = data[sec]
+        fields = {f.name: f for f in dataclasses.fields(cls)}
+        unknown = set(table) - set(fields)
+        if unknown:
+            raise ParameterError(
+                f"unknown key(s) {sorted(f'{sec}.{k}' for k in unknown)}; allowed {sorted(fields)}"
+            )
+        values = {}
+        for name, f in fields.items():
+            if name in table:
+                values[name] = _check_field(sec, f, table[name])
+            else:
+                raise ParameterError(f"missing key {sec}.{name}")
+        sections[sec] = cls(**values)
+    return SRMParams(**sections)
+
+
+def to_dict(params: SRMParams) -> dict[str, dict[str, Any]]:
+    """The nested mapping that ``from_dict`` and the TOML file hold."""
+    out: dict[str, dict[str, Any]] = {}
+    for sec in _SECTION_TYPES:
+        obj = getattr(params, sec)
+        out[sec] = {
+            f.name: (list(v) if isinstance(v := getattr(obj, f.name), tuple) else v)
+            for f in dataclasses.fields(obj)
+        }
+    return out
+
+
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = {k: dict(v) for k, v in base.items()}
+    for sec, table in over.items():
+        if sec not in out:
+            raise ParameterError(f"unknown parameter section {sec!r}")
+        out[sec].update(table)
+    return out
+
+
+def load_params(path: str | Path | None = None) -> SRMParams:
+    """Load parameters from a TOML file (default: models/srm.toml)."""
+    path = Path(path) if path is not None else DEFAULT_PARAMS_PATH
+    try:
+        with open(path, "rb") as fh:
+            data = tomllib.load(fh)
+    except FileNotFoundError:
+        raise ParameterError(f"parameter file not found: {path}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError(f"{path}: not valid TOML ({exc})") from None
+    try:
+        return from_dict(data)
+    except ParameterError as exc:
+        raise ParameterError(f"{path}: {exc}") from None
+
+
+def dump_toml(params: SRMParams, header: str = "") -> str:
+    """Serialise parameters in the format of models/srm.toml (comments are not kept)."""
+    lines = [f"# {line}" for line in header.splitlines()]
+    for sec, table in to_dict(params).items():
+        lines.append(f"\n[{sec}]")
+        for key, value in table.items():
+            lines.append(f"{key} = {_toml_value(value)}")
+    return "\n".join(lines).lstrip("\n") + "\n"
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    return repr(value)
