@@ -1,0 +1,316 @@
+"""The LSTM hysteresis estimator (paper III.A, Table I) and its streaming form for the control loop.
+
+One LSTM layer with 5 hidden units and a linear head maps the feature sequence (x1, x2[, tau]) to
+the scaled response 1e4 hat z. The feature normalisation (z-scores from the training data) lives
+inside the model as buffers, so the model takes raw features in SI units and a checkpoint never
+needs the data to be used. ``StreamingEstimator`` runs the same weights one sample at a time in
+plain numpy for the controller; ``TorchStreamingEstimator`` is the ``nn.LSTMCell`` reference step.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from experiments.io import atomic_write
+
+FEATURES = ("x1", "x2", "tau")  # rad, rad/s, N m (tau: the moment applied over the previous sample)
+CHECKPOINT_FORMAT = "srm-lstm-estimator/1"
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """Table I network configuration."""
+
+    features: tuple[str, ...] = ("x1", "x2")  # Table I: X1, X2; ("x1", "x2", "tau") adds the input
+    hidden_size: int = 5  # Table I: 5 hidden units
+    response_scale: float = 1.0e4  # Table I: response scaling 10^4 x (network output = 1e4 z / N m)
+
+    def __post_init__(self) -> None:
+        feats = tuple(self.features)
+        object.__setattr__(self, "features", feats)
+        if not feats or len(set(feats)) != len(feats) or any(f not in FEATURES for f in feats):
+            raise ValueError(
+                f"EstimatorConfig.features must be distinct names from {FEATURES}, got {feats!r}"
+            )
+        if not (isinstance(self.hidden_size, int) and 1 <= self.hidden_size <= 256):
+            raise ValueError(
+                "EstimatorConfig.hidden_size must be an integer in [1, 256], "
+                f"got {self.hidden_size!r}"
+            )
+        if not (math.isfinite(self.response_scale) and self.response_scale > 0):
+            raise ValueError(
+                f"EstimatorConfig.response_scale must be > 0, got {self.response_scale!r}"
+            )
+
+    def to_dict(self) -> dict[str, Any]:
+        return {**dataclasses.asdict(self), "features": list(self.features)}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> EstimatorConfig:
+        return cls(**{**data, "features": tuple(data["features"])})
+
+
+@dataclass(frozen=True)
+class Normalisation:
+    """Feature z-scores (from the training runs): the network sees (feature - mean) / std."""
+
+    features: tuple[str, ...]
+    mean: tuple[float, ...]  # in each feature's unit
+    std: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "features", tuple(self.features))
+        object.__setattr__(self, "mean", tuple(float(v) for v in self.mean))
+        object.__setattr__(self, "std", tuple(float(v) for v in self.std))
+        if not len(self.features) == len(self.mean) == len(self.std):
+            raise ValueError(
+                f"Normalisation needs one mean and std per feature, got {len(self.features)} "
+                f"features, {len(self.mean)} means, {len(self.std)} stds"
+            )
+        if not all(math.isfinite(s) and s > 0 for s in self.std):
+            raise ValueError(f"Normalisation.std must be finite and > 0, got {self.std}")
+
+    def select(self, features: tuple[str, ...]) -> Normalisation:
+        """The entries of ``features``, in that order."""
+        missing = [f for f in features if f not in self.features]
+        if missing:
+            raise ValueError(f"normalisation has no entry for feature(s) {missing}")
+        idx = [self.features.index(f) for f in features]
+        return Normalisation(
+            tuple(features), tuple(self.mean[i] for i in idx), tuple(self.std[i] for i in idx)
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"features": list(self.features), "mean": list(self.mean), "std": list(self.std)}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Normalisation:
+        return cls(tuple(data["features"]), tuple(data["mean"]), tuple(data["std"]))
+
+
+class LSTMEstimator(nn.Module):
+    """Table I: sequence input -> 1 LSTM layer -> linear head; output 1e4 hat z."""
+
+    def __init__(self, config: EstimatorConfig, normalisation: Normalisation) -> None:
+        super().__init__()
+        self.config = config
+        self.normalisation = normalisation.select(config.features)
+        n = len(config.features)
+        self.lstm = nn.LSTM(n, config.hidden_size, num_layers=1, batch_first=True)
+        self.head = nn.Linear(config.hidden_size, 1)
+        self.register_buffer("feature_mean", torch.tensor(self.normalisation.mean))
+        self.register_buffer("feature_std", torch.tensor(self.normalisation.std))
+
+    def forward(
+        self, features: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor] | None = None
+    ) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
+        """Raw features (batch, time, n_features) -> scaled response (batch, time), final (h, c)."""
+        x = (features - self.feature_mean) / self.feature_std
+        h, state = self.lstm(x, state)
+        return self.head(h).squeeze(-1), state
+
+    @torch.no_grad()
+    def predict(self, features: np.ndarray) -> np.ndarray:
+        """hat z (N m) for raw features (..., time, n_features) from a zero initial state."""
+        p = next(self.parameters())
+        x = torch.as_tensor(np.asarray(features), dtype=p.dtype, device=p.device)
+        squeeze = x.ndim == 2
+        y, _ = self(x[None] if squeeze else x)
+        z = (y / self.config.response_scale).cpu().numpy().astype(np.float64)
+        return z[0] if squeeze else z
+
+
+# ---------------------------------------------------------------------------------------------
+# Streaming inference
+
+
+def _numpy_weights(model: LSTMEstimator) -> dict[str, np.ndarray]:
+    sd = {k: v.detach().cpu().double().numpy() for k, v in model.state_dict().items()}
+    return sd
+
+
+class StreamingEstimator:
+    """One sample (x1, x2[, tau]) -> hat z (N m), keeping its own LSTM state; plain numpy.
+
+    The input normalisation and the response scaling are folded into the weights, and the three
+    sigmoid gates are computed as 0.5 tanh(x / 2) + 0.5 so that one tanh covers all four gates.
+    """
+
+    def __init__(self, model: LSTMEstimator) -> None:
+        w = _numpy_weights(model)
+        hidden = model.config.hidden_size
+        self.config = model.config
+        self.features = model.config.features
+        mean, std = np.array(model.normalisation.mean), np.array(model.normalisation.std)
+        w_ih = w["lstm.weight_ih_l0"] / std  # (4H, F), acting on raw features
+        b = w["lstm.bias_ih_l0"] + w["lstm.bias_hh_l0"] - w_ih @ mean
+        w_all = np.concatenate([w_ih, w["lstm.weight_hh_l0"]], axis=1)  # (4H, F + H)
+        gate_scale = np.full(4 * hidden, 0.5)  # PyTorch gate order: i, f, g, o
+        gate_scale[2 * hidden : 3 * hidden] = 1.0
+        self._w = np.ascontiguousarray(w_all * gate_scale[:, None])
+        self._b = b * gate_scale
+        self._w_out = w["head.weight"][0] / model.config.response_scale
+        self._b_out = float(w["head.bias"][0]) / model.config.response_scale
+        self._n_in = len(self.features)
+        self._hidden = hidden
+        self._v = np.zeros(self._n_in + hidden)  # [features, h]
+        self._h = self._v[self._n_in :]  # view: the hidden state
+        self._c = np.zeros(hidden)
+        self._g = np.empty(4 * hidden)  # tanh of the gate pre-activations
+        self._s = np.empty(4 * hidden)  # 0.5 tanh + 0.5: the sigmoid gates
+        self._tmp = np.empty(hidden)
+        # PyTorch gate order i, f, g, o: views made once, not per step
+        self._si, self._sf, self._so = (self._s[k * hidden : (k + 1) * hidden] for k in (0, 1, 3))
+        self._gg = self._g[2 * hidden : 3 * hidden]
+
+    @classmethod
+    def from_checkpoint(cls, path: str | Path) -> StreamingEstimator:
+        return cls(load_checkpoint(path).model)
+
+    def reset(self) -> None:
+        """Zero hidden and cell state (the state the batch forward starts from)."""
+        self._h[:] = 0.0
+        self._c[:] = 0.0
+
+    def step(self, x1: float, x2: float, tau: float | None = None) -> float:
+        """Advance one sample: x1 (rad), x2 (rad/s), tau (N m, when a feature) -> hat z (N m)."""
+        v, g, c, tmp = self._v, self._g, self._c, self._tmp
+        v[0] = x1
+        v[1] = x2
+        if self._n_in == 3:
+            if tau is None:
+                raise ValueError("this estimator takes tau as a feature; got tau=None")
+            v[2] = tau
+        np.dot(self._w, v, out=g)
+        g += self._b
+        np.tanh(g, out=g)
+        np.multiply(g, 0.5, out=self._s)
+        self._s += 0.5
+        c *= self._sf  # c = f c + i g
+        np.multiply(self._si, self._gg, out=tmp)
+        c += tmp
+        np.tanh(c, out=tmp)
+        np.multiply(self._so, tmp, out=self._h)  # h = o tanh(c)
+        return float(self._w_out @ self._h) + self._b_out
+
+    def run(self, features: np.ndarray) -> np.ndarray:
+        """Step through raw features (time, n_features) from the current state -> hat z (time,)."""
+        return np.array([self.step(*row) for row in np.asarray(features, dtype=float)])
+
+
+class TorchStreamingEstimator:
+    """The reference step with ``torch.nn.LSTMCell`` (same weights; for the benchmark and tests)."""
+
+    def __init__(self, model: LSTMEstimator) -> None:
+        self.config = model.config
+        n, hidden = len(model.config.features), model.config.hidden_size
+        self.cell = nn.LSTMCell(n, hidden).double()
+        self.head = nn.Linear(hidden, 1).double()
+        with torch.no_grad():
+            for name in ("weight_ih", "weight_hh", "bias_ih", "bias_hh"):
+                getattr(self.cell, name).copy_(getattr(model.lstm, f"{name}_l0"))
+            self.head.load_state_dict(model.head.state_dict())
+        self.mean = model.feature_mean.detach().double().cpu()
+        self.std = model.feature_std.detach().double().cpu()
+        self.reset()
+
+    def reset(self) -> None:
+        hidden = self.config.hidden_size
+        self.state = (torch.zeros(1, hidden, dtype=torch.float64),) * 2
+
+    @torch.no_grad()
+    def step(self, x1: float, x2: float, tau: float | None = None) -> float:
+        vals = (x1, x2) if len(self.config.features) == 2 else (x1, x2, tau)
+        x = (torch.tensor([vals], dtype=torch.float64) - self.mean) / self.std
+        self.state = self.cell(x, self.state)
+        return float(self.head(self.state[0])[0, 0]) / self.config.response_scale
+
+
+# ---------------------------------------------------------------------------------------------
+# Checkpoints
+
+
+@dataclass(frozen=True)
+class Checkpoint:
+    """A trained estimator with everything needed to use it without its data."""
+
+    model: LSTMEstimator
+    band: str
+    train_config: dict[str, Any]
+    metrics: dict[str, Any]
+    params_digest: str | None
+
+    @property
+    def config(self) -> EstimatorConfig:
+        return self.model.config
+
+    @property
+    def normalisation(self) -> Normalisation:
+        return self.model.normalisation
+
+
+def save_checkpoint(
+    path: str | Path,
+    model: LSTMEstimator,
+    *,
+    band: str,
+    train_config: dict[str, Any],
+    metrics: dict[str, Any],
+    params_digest: str | None = None,
+) -> Path:
+    """Write a checkpoint (tensors and plain python types only, loadable with weights_only)."""
+    payload = {
+        "format": CHECKPOINT_FORMAT,
+        "config": model.config.to_dict(),
+        "normalisation": model.normalisation.to_dict(),
+        "state_dict": {k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
+        "band": band,
+        "train_config": train_config,
+        "metrics": metrics,
+        "params_digest": params_digest,
+    }
+    return atomic_write(Path(path), lambda tmp: torch.save(payload, tmp))
+
+
+def load_checkpoint(path: str | Path, *, config: EstimatorConfig | None = None) -> Checkpoint:
+    """Load a checkpoint; with ``config``, fail clearly if the checkpoint was built differently."""
+    path = Path(path)
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except FileNotFoundError:
+        raise FileNotFoundError(f"estimator checkpoint not found: {path}") from None
+    except Exception as exc:  # truncated zip, not a torch file, unpickling refused
+        raise ValueError(f"{path}: not a readable estimator checkpoint ({exc})") from None
+    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
+        got = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
+        raise ValueError(f"{path}: expected checkpoint format {CHECKPOINT_FORMAT!r}, got {got!r}")
+    stored = EstimatorConfig.from_dict(payload["config"])
+    if config is not None and config != stored:
+        diffs = [
+            f"{f.name}: checkpoint {getattr(stored, f.name)!r} vs requested "
+            f"{getattr(config, f.name)!r}"
+            for f in dataclasses.fields(EstimatorConfig)
+            if getattr(stored, f.name) != getattr(config, f.name)
+        ]
+        raise ValueError(f"{path}: checkpoint incompatible with the requested config: {diffs}")
+    model = LSTMEstimator(stored, Normalisation.from_dict(payload["normalisation"]))
+    try:
+        model.load_state_dict(payload["state_dict"])
+    except RuntimeError as exc:
+        raise ValueError(f"{path}: weights do not fit config {stored}: {exc}") from None
+    model.eval()
+    return Checkpoint(
+        model=model,
+        band=str(payload["band"]),
+        train_config=dict(payload["train_config"]),
+        metrics=dict(payload["metrics"]),
+        params_digest=payload["params_digest"],
+    )

@@ -1,0 +1,130 @@
+"""Open-loop excitation signals for the training data (paper III.B, eq. 3 steps and eq. 4 sines).
+
+Both return the signed pressure command A in bar, one value per sample; the actuation moment is
+tau = gamma A (gamma in N m/bar, ``Twin.gamma``). Every random draw comes from the ``rng`` given.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def _check_common(n: int, rate: float, amplitude: float) -> None:
+    if not (isinstance(n, int | np.integer) and n >= 1):
+        raise ValueError(f"n must be an integer >= 1 (samples), got {n!r}")
+    if not (math.isfinite(rate) and rate > 0):
+        raise ValueError(f"rate must be > 0 Hz, got {rate!r}")
+    if not (math.isfinite(amplitude) and amplitude > 0):
+        raise ValueError(f"amplitude must be > 0 bar, got {amplitude!r}")
+
+
+def step_excitation(
+    n: int,
+    *,
+    rate: float,
+    rng: np.random.Generator,
+    p_update: float = 0.05,
+    dwell: float = 3.0,
+    amplitude: float = 2.0,
+) -> np.ndarray:
+    """Eq. 3: piecewise-constant A0(t_k) ~ U[-amplitude, amplitude] (bar), shape (n,).
+
+    A0 is drawn at k = 0 (which counts as an update). At each later sample, once at least ``dwell``
+    seconds have passed since the last update, A0 is redrawn with probability ``p_update``.
+    """
+    _check_common(n, rate, amplitude)
+    if not 0.0 < p_update <= 1.0:
+        raise ValueError(f"p_update must be in (0, 1], got {p_update!r}")
+    if not (math.isfinite(dwell) and dwell >= 0):
+        raise ValueError(f"dwell must be >= 0 s, got {dwell!r}")
+    dwell_samples = math.ceil(dwell * rate - 1e-9)  # an update at k allows the next at k + this
+    out = np.empty(n)
+    value = rng.uniform(-amplitude, amplitude)
+    last = 0
+    for k in range(n):
+        if k - last >= dwell_samples and k > 0 and rng.random() < p_update:
+            value = rng.uniform(-amplitude, amplitude)
+            last = k
+        out[k] = value
+    return out
+
+
+@dataclass(frozen=True)
+class SineSegments:
+    """Half-period segments of eq. 4: segment i is A1_i sin(2 pi w_i (t - start_i)) on
+    [start_i, start_i + 1 / (2 w_i)); each starts where the previous ended, at a zero crossing."""
+
+    start: np.ndarray  # s, (m,)
+    amplitude: np.ndarray  # bar, (m,), signed
+    freq: np.ndarray  # Hz, (m,)
+
+    @property
+    def end(self) -> np.ndarray:
+        """End time of each segment (s): start + half a period."""
+        return self.start + 0.5 / self.freq
+
+    def __call__(self, t: np.ndarray) -> np.ndarray:
+        """A(t) (bar) at times t (s); t beyond the last segment is an error."""
+        t = np.asarray(t, dtype=float)
+        if t.size and (t.min() < self.start[0] or t.max() >= self.end[-1]):
+            raise ValueError(
+                f"t must lie in [{self.start[0]}, {self.end[-1]}) s, got [{t.min()}, {t.max()}]"
+            )
+        i = np.searchsorted(self.start, t, side="right") - 1
+        return self.amplitude[i] * np.sin(2.0 * np.pi * self.freq[i] * (t - self.start[i]))
+
+
+def sine_segments(
+    duration: float,
+    *,
+    rng: np.random.Generator,
+    amplitude: float = 2.0,
+    freq_range: tuple[float, float] = (0.1, 0.167),
+) -> SineSegments:
+    """Eq. 4's random half-period segments covering [0, duration] s.
+
+    A1 ~ U[-amplitude, amplitude] bar and w ~ U[freq_range] Hz, both redrawn each time the current
+    sine completes half its period, so that every segment starts and ends at A = 0 (continuous).
+    """
+    lo, hi = freq_range
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
+        raise ValueError(f"freq_range must satisfy 0 < low <= high (Hz), got {freq_range!r}")
+    if not (math.isfinite(duration) and duration > 0):
+        raise ValueError(f"duration must be > 0 s, got {duration!r}")
+    if not (math.isfinite(amplitude) and amplitude > 0):
+        raise ValueError(f"amplitude must be > 0 bar, got {amplitude!r}")
+    starts, amps, freqs = [], [], []
+    t = 0.0
+    while t <= duration:
+        a = rng.uniform(-amplitude, amplitude)
+        w = rng.uniform(lo, hi)
+        starts.append(t)
+        amps.append(a)
+        freqs.append(w)
+        t += 0.5 / w
+    return SineSegments(start=np.array(starts), amplitude=np.array(amps), freq=np.array(freqs))
+
+
+def sine_excitation(
+    n: int,
+    *,
+    rate: float,
+    rng: np.random.Generator,
+    amplitude: float = 2.0,
+    freq_range: tuple[float, float] = (0.1, 0.167),
+) -> np.ndarray:
+    """Eq. 4: A(t_k) = A1 sin(2 pi w (t_k - t_start)) (bar), shape (n,), t_k = k / rate.
+
+    A1 and w are redrawn at each half period (see ``sine_segments``); the phase restarts at each
+    redraw, at a zero crossing, which keeps the signal continuous as the paper requires.
+    """
+    _check_common(n, rate, amplitude)
+    t = np.arange(n) / rate
+    segments = sine_segments(t[-1], rng=rng, amplitude=amplitude, freq_range=freq_range)
+    return segments(t)
+
+
+EXCITATIONS = {"step": step_excitation, "sine": sine_excitation}
