@@ -27,8 +27,8 @@ import numpy as np
 
 from twin.params import SRMParams
 
-TYPE_TEXT = "srm_hysteresis/type"  # <custom><text>: the element type's registry name
-JOINT_PREFIX = "srm_hysteresis/"  # <custom><numeric name="srm_hysteresis/<joint>">: its parameters
+TYPE_TEXT = "srm_hysteresis:type"  # <custom><text>: the element type's registry name
+JOINT_PREFIX = "srm_hysteresis:"  # <custom><numeric name="srm_hysteresis:<joint>">: its parameters
 
 _REGISTRY: dict[str, type[HysteresisElement]] = {}
 
@@ -210,15 +210,23 @@ def make_element(type_name: str, params: np.ndarray) -> HysteresisElement:
     return cls(params)
 
 
+def model_text(model: mujoco.MjModel, name: str) -> str | None:
+    """The data of a ``<custom><text>`` entry of a compiled model, or None if absent."""
+    i = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_TEXT, name)
+    if i < 0:
+        return None
+    adr, size = model.text_adr[i], model.text_size[i]
+    return bytes(model.text_data[adr : adr + size]).rstrip(b"\0").decode()
+
+
 def from_model(model: mujoco.MjModel) -> tuple[HysteresisElement | None, np.ndarray]:
     """Read the element declared in a compiled model's ``<custom>`` section.
 
     Returns the element (None for type ``none`` or no declaration) and the dof address of each
     joint that carries one, in joint order.
     """
-    try:
-        type_name = model.text(TYPE_TEXT).data
-    except KeyError:
+    type_name = model_text(model, TYPE_TEXT)
+    if type_name is None:
         return None, np.zeros(0, dtype=int)
     if type_name == "none":
         return None, np.zeros(0, dtype=int)

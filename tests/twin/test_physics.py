@@ -1,0 +1,151 @@
+"""The twin against beam theory, and its hysteresis loop (physics, not implementation)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from twin.params import load_params
+from twin.twin import Twin
+
+BETA1_L = 1.8751  # first root of the clamped-free Euler-Bernoulli frequency equation
+
+
+def linear_params(**over):
+    """Gravity and hysteresis off, linear springs: the Euler-Bernoulli beam's assumptions."""
+    sections = {
+        "mounting": {"gravity": 0.0},
+        "hysteresis": {"type": "none"},
+        "material": {"stiffness_quadratic": 0.0, "stiffness_cubic": 0.0},
+    }
+    for sec, table in over.items():
+        sections.setdefault(sec, {}).update(table)
+    return load_params().replace(**sections)
+
+
+def settle(twin: Twin, command: float, seconds: float) -> None:
+    for _ in range(int(seconds * twin.params.sensor.rate)):
+        twin.step(command)
+
+
+def test_pure_moment_tip_angle_matches_beam_theory():
+    params = linear_params(sensor={"angle_noise": 0.0})
+    twin = Twin(params)
+    command = 1.5
+    settle(twin, command, 3.0)
+    truth = twin.truth()
+    moment = twin.gamma * command
+    theory = moment * params.geometry.length / params.bending_stiffness
+    assert truth.x1 == pytest.approx(theory, rel=0.01)
+    assert truth.cc_residual < 1e-3
+    # The sensor reads the tip frame, not the joint sum, and agrees with it.
+    assert twin.observe().x1 == pytest.approx(truth.x1, abs=1e-9)
+
+
+def first_frequency(n_links: int) -> float:
+    """First bending frequency (Hz) of the free vibration after releasing a small pure moment."""
+    params = linear_params(
+        simulation={"n_links": n_links, "timestep": 2e-4, "compensate_numerical_damping": False},
+        material={"damping": 1e-9},
+    )
+    twin = Twin(params)
+    twin.set_command(0.2)
+    for _ in range(int(1.0 / 2e-4)):
+        twin.physics_step()
+    twin.set_command(0.0)
+    twin.data.act[:] = 0.0  # release at once, not through the regulator lag
+    x = []
+    for _ in range(int(0.6 / 2e-4)):
+        twin.physics_step()
+        x.append(twin.reduction.tip_angle(twin.data.qpos))
+    x = np.asarray(x) - np.mean(x)
+    crossings = np.flatnonzero(np.diff(np.sign(x)) > 0)
+    # Interpolate the upward zero crossings; the mean period over them is the first mode's.
+    t = crossings - x[crossings] / (x[crossings + 1] - x[crossings])
+    return 1.0 / (np.mean(np.diff(t)) * 2e-4)
+
+
+def test_first_bending_frequency_matches_euler_bernoulli_and_converges():
+    p = load_params()
+    mu, ei, length = p.mass_per_length, p.bending_stiffness, p.geometry.length
+    theory = BETA1_L**2 * math.sqrt(ei / (mu * length**4)) / (2 * math.pi)
+    f = {n: first_frequency(n) for n in (10, 20, 40)}
+    assert abs(f[20] - theory) / theory < 0.03
+    # Converging, at second order (midpoint joints): each halving of ds shrinks the change ~4x.
+    # The limit sits ~0.85% below Euler-Bernoulli: the links carry the sections' rotary inertia.
+    assert abs(f[40] - f[20]) < 0.5 * abs(f[20] - f[10])
+
+
+def test_gravity_sag_matches_cantilever_theory():
+    params = linear_params(mounting={"gravity": 9.81}, sensor={"angle_noise": 0.0})
+    twin = Twin(params)
+    settle(twin, 0.0, 3.0)
+    w = params.mass_per_length * 9.81
+    theory = -w * params.geometry.length**3 / (6 * params.bending_stiffness)
+    assert twin.truth().x1 == pytest.approx(theory, rel=0.05)
+
+
+def triangular_cycle(twin: Twin, period: float, cycles: int = 2):
+    """Quasi-static triangle 0 -> +2 -> -2 -> ... bar; returns tau, x1, and the element's work."""
+    rate = twin.params.sensor.rate
+    n = int(period * rate)
+    t = np.arange(cycles * n) / rate
+    phase = (t / period) % 1.0
+    command = 2.0 * np.where(
+        phase < 0.25, 4 * phase, np.where(phase < 0.75, 2 - 4 * phase, 4 * phase - 4)
+    )
+    taus, xs, work = [], [], []
+    w = 0.0
+    q_prev = twin.truth().qpos
+    for a in command:
+        twin.step(a)
+        tr = twin.truth()
+        restoring = twin.element.restoring_moment(twin.hstate)
+        w += float(restoring @ (tr.qpos - q_prev))  # work done on the element
+        q_prev = tr.qpos
+        taus.append(tr.tau)
+        xs.append(tr.x1)
+        work.append(w)
+    return np.asarray(taus), np.asarray(xs), np.asarray(work), n
+
+
+def loop_area(tau: np.ndarray, x1: np.ndarray) -> float:
+    """Signed area of a closed (tau, x1) loop (shoelace), counter-clockwise positive."""
+    return 0.5 * float(np.sum(x1 * np.roll(tau, -1) - np.roll(x1, -1) * tau))
+
+
+@pytest.fixture(scope="module")
+def slow_loops():
+    out = {}
+    for period in (20.0, 40.0):
+        twin = Twin(load_params().replace(sensor={"angle_noise": 0.0}))
+        tau, x1, work, n = triangular_cycle(twin, period)
+        last = slice(n, 2 * n)  # the second cycle: the virgin curve is behind us
+        out[period] = (tau[last], x1[last], work[last])
+    return out
+
+
+def test_hysteresis_loop_closed_positive_and_asymmetric(slow_loops):
+    tau, x1, work = slow_loops[20.0]
+    # Closed: after a full cycle the tip returns to where it started.
+    assert abs(x1[-1] - x1[0]) < 0.01 * np.ptp(x1)
+    area = -loop_area(tau, x1)  # tau lags: the loop runs clockwise in (x1, tau)
+    assert area > 0
+    # The element dissipates energy over the closed cycle; it never generates it.
+    assert work[-1] - work[0] > 0
+    # Not two-fold rotationally symmetric: rotate by 180 deg (tau, x1) -> (-tau, -x1) and compare
+    # the ascending branch with the rotated descending one on a common moment grid.
+    up = np.gradient(tau) > 0
+    grid = np.linspace(-0.8, 0.8, 41) * np.max(np.abs(tau))
+    asc = np.interp(grid, tau[up][np.argsort(tau[up])], x1[up][np.argsort(tau[up])])
+    dsc_t, dsc_x = -tau[~up], -x1[~up]
+    dsc = np.interp(grid, dsc_t[np.argsort(dsc_t)], dsc_x[np.argsort(dsc_t)])
+    asymmetry = np.sqrt(np.mean((asc - dsc) ** 2)) / np.ptp(x1)
+    assert asymmetry > 0.01
+
+
+def test_hysteresis_loop_rate_independent(slow_loops):
+    areas = [-loop_area(*slow_loops[p][:2]) for p in (20.0, 40.0)]
+    assert abs(areas[0] - areas[1]) / areas[1] < 0.10

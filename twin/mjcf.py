@@ -1,0 +1,218 @@
+"""Build the MJCF of the discretised silicone manipulator from its parameters (mujoco.MjSpec).
+
+The rod of length L is cut into N segments of length ds = L / N. A bending hinge sits at the
+midpoint of every segment, with a rigid half segment at the clamp and at the tip: this places the
+joints so that the chain is a second-order accurate discretisation of the Euler-Bernoulli beam
+(DESIGN.md, measured facts). Each hinge carries the segment's bending stiffness k = E I / ds
+(polynomial in MuJoCo 4: f = a q + b q^2 + c q^3) and its share of the bending damping.
+
+Masses and inertias are set explicitly from the rod (not from geom densities, whose capsule caps
+would weigh several times the rod). Geoms are visual only: contacts are off between links.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from twin import hysteresis, names
+from twin.params import MODELS_DIR, SRMParams
+
+DEFAULT_XML_PATH = MODELS_DIR / "srm.xml"
+_SILICONE_RGBA = (0.55, 0.78, 0.62, 1.0)
+_CLAMP_RGBA = (0.3, 0.3, 0.35, 1.0)
+_BASE_HEIGHT = 0.15  # m; height of the clamp above the floor of scene.xml (visual only)
+
+
+def joint_stiffness(params: SRMParams) -> tuple[float, float, float]:
+    """Polynomial joint stiffness (a, b, c) such that the CC mode has K(x1) = (EI/L)(x1 + s2 x1^2 +
+    s3 x1^3): a = EI/ds (N m/rad), b = a s2 N (N m/rad^2), c = a s3 N^2 (N m/rad^3)."""
+    n = params.simulation.n_links
+    a = params.bending_stiffness / params.segment_length
+    m = params.material
+    return a, a * m.stiffness_quadratic * n, a * m.stiffness_cubic * n**2
+
+
+def joint_damping(params: SRMParams) -> float:
+    """Joint damping d (N m s/rad) such that the CC-mode damping J^T d J equals material.damping.
+
+    With J = 1/N, d = N D. The discrete integrator adds h a of numerical damping (it is backward
+    Euler in the stiffness, M + h D + h^2 K), so with compensation the model gets d - h a.
+    """
+    d = params.simulation.n_links * params.material.damping
+    if params.simulation.compensate_numerical_damping:
+        h = params.simulation.timestep
+        numerical = h * joint_stiffness(params)[0]
+        if numerical >= d:
+            raise ValueError(
+                f"simulation.timestep = {h} s is too coarse to compensate the discrete integrator's"
+                " "
+                f"numerical damping (h k = {numerical:.3g} >= d = {d:.3g} N m s/rad); allowed "
+                f"timestep < {d / joint_stiffness(params)[0]:.3g} s, or set "
+                "compensate_numerical_damping = false"
+            )
+        d -= numerical
+    return d
+
+
+def _segment_inertial(params: SRMParams, length: float) -> tuple[float, np.ndarray, np.ndarray]:
+    """Mass (kg), centre of mass (m) and diagonal inertia (kg m^2) of a straight rod piece."""
+    mass = params.mass_per_length * length
+    rho_i = params.material.density * params.second_moment  # kg m: rotary inertia per length
+    transverse = rho_i * length + mass * length**2 / 12.0
+    axial = 2.0 * rho_i * length  # polar second moment J = 2 I for the isotropic section
+    return mass, np.array([length / 2, 0.0, 0.0]), np.array([axial, transverse, transverse])
+
+
+def build_spec(params: SRMParams) -> mujoco.MjSpec:
+    """The MJCF of the twin as an MjSpec: clamp, N hinged links, 3 pneumatic groups, tip sensor."""
+    g = params.geometry
+    sim = params.simulation
+    n = sim.n_links
+    ds = params.segment_length
+    spec = mujoco.MjSpec()
+    spec.modelname = names.MODEL_NAME
+    spec.option.timestep = sim.timestep
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_DISCRETE
+    spec.option.gravity = [0.0, 0.0, -params.mounting.gravity]
+    spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+    spec.compiler.autolimits = True
+    spec.stat.extent = 2.0 * g.length
+    spec.stat.center = [g.length / 2, 0.0, _BASE_HEIGHT]
+
+    stiffness = joint_stiffness(params)
+    damping = joint_damping(params)
+
+    # Clamp: the base body holds the rigid half segment at the root (welded, no joint).
+    base = spec.worldbody.add_body(name=names.BASE_BODY, pos=[0.0, 0.0, _BASE_HEIGHT])
+    base.add_geom(
+        name="clamp",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[0.004, 1.4 * g.outer_radius, 1.4 * g.outer_radius],
+        pos=[-0.004, 0.0, 0.0],
+        rgba=_CLAMP_RGBA,
+        contype=0,
+        conaffinity=0,
+        density=0.0,
+    )
+    base.add_geom(
+        name="root_half",
+        type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+        fromto=[0.0, 0.0, 0.0, ds / 2, 0.0, 0.0],
+        size=[g.outer_radius, 0.0, 0.0],
+        rgba=_SILICONE_RGBA,
+        contype=0,
+        conaffinity=0,
+        density=0.0,
+    )
+
+    parent, offset = base, ds / 2
+    for i in range(1, n + 1):
+        length = ds / 2 if i == n else ds
+        body = parent.add_body(name=names.link_body(i), pos=[offset, 0.0, 0.0])
+        mass, com, inertia = _segment_inertial(params, length)
+        body.mass = mass
+        body.ipos = com
+        body.inertia = inertia
+        body.explicitinertial = True
+        # Axis -y: a positive angle lifts the tip (+z), against gravity.
+        body.add_joint(
+            name=names.bend_joint(i),
+            type=mujoco.mjtJoint.mjJNT_HINGE,
+            axis=[0.0, -1.0, 0.0],
+            stiffness=list(stiffness),
+            damping=[damping, 0.0, 0.0],
+        )
+        body.add_geom(
+            name=f"{names.link_body(i)}_geom",
+            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+            fromto=[0.0, 0.0, 0.0, length, 0.0, 0.0],
+            size=[g.outer_radius, 0.0, 0.0],
+            rgba=_SILICONE_RGBA,
+            contype=0,
+            conaffinity=0,
+            density=0.0,
+        )
+        parent, offset = body, length
+    parent.add_site(name=names.TIP_SITE, pos=[ds / 2, 0.0, 0.0], size=[0.002, 0.0, 0.0])
+
+    # Pneumatic groups: a fixed tendon over every bending joint, coefficient = the group's
+    # projection on the bending plane; a regulator (first-order lag) drives it in bar.
+    gamma = params.pneumatic_gain
+    p = params.pneumatics
+    for k, angle in enumerate(names.GROUP_ANGLES_DEG):
+        tendon = spec.add_tendon(name=names.group_tendon(k))
+        coef = round(math.cos(math.radians(angle)), 12)
+        for i in range(1, n + 1):
+            tendon.wrap_joint(names.bend_joint(i), coef)
+        act = spec.add_actuator(name=names.group_actuator(k), target=names.group_tendon(k))
+        act.trntype = mujoco.mjtTrn.mjTRN_TENDON
+        act.dyntype = mujoco.mjtDyn.mjDYN_FILTEREXACT
+        act.dynprm[0] = p.regulator_time_constant
+        act.gaintype = mujoco.mjtGain.mjGAIN_FIXED
+        act.gainprm[0] = gamma
+        act.biastype = mujoco.mjtBias.mjBIAS_NONE
+        act.ctrlrange = [0.0, p.pressure_max]
+        act.ctrllimited = True
+
+    spec.add_sensor(
+        name=names.TIP_XAXIS_SENSOR,
+        type=mujoco.mjtSensor.mjSENS_FRAMEXAXIS,
+        objtype=mujoco.mjtObj.mjOBJ_SITE,
+        objname=names.TIP_SITE,
+    )
+
+    # The hysteretic element's declaration: its type and one parameter row per joint.
+    type_name, rows = hysteresis.joint_params(params)
+    spec.add_text(name=hysteresis.TYPE_TEXT, data=type_name)
+    for i, row in enumerate(rows if rows.size else [], start=1):
+        spec.add_numeric(name=hysteresis.JOINT_PREFIX + names.bend_joint(i), data=list(row))
+    spec.add_text(name=names.PARAMS_DIGEST_TEXT, data=params.digest())
+
+    spec.add_key(name="home", qpos=[0.0] * n, act=[0.0] * 3)
+    return spec
+
+
+def build_xml(params: SRMParams) -> str:
+    """The MJCF text of the twin (compiled once to validate it)."""
+    spec = build_spec(params)
+    spec.compile()
+    return spec.to_xml()
+
+
+def build_model(params: SRMParams) -> mujoco.MjModel:
+    """Compile the twin from its MJCF text, so the XML alone is the model (to its 6 digits)."""
+    return mujoco.MjModel.from_xml_string(build_xml(params))
+
+
+SCENE_XML = """<mujoco model="srm scene">
+  <include file="srm.xml"/>
+  <visual>
+    <headlight diffuse="0.6 0.6 0.6" ambient="0.3 0.3 0.3" specular="0 0 0"/>
+    <global azimuth="90" elevation="-10"/>
+  </visual>
+  <asset>
+    <texture type="2d" name="grid" builtin="checker" rgb1="0.2 0.3 0.4" rgb2="0.1 0.2 0.3"
+      width="300" height="300" mark="edge" markrgb="0.8 0.8 0.8"/>
+    <material name="grid" texture="grid" texrepeat="8 8" reflectance="0.1"/>
+  </asset>
+  <worldbody>
+    <light pos="0 0 1.0" dir="0 0 -1" directional="true"/>
+    <geom name="floor" type="plane" size="0.3 0.3 0.01" material="grid"
+      contype="0" conaffinity="0"/>
+  </worldbody>
+</mujoco>
+"""
+
+
+def write_model(params: SRMParams, out_dir: Path | None = None) -> Path:
+    """Write srm.xml (and scene.xml) into out_dir (default models/), atomically."""
+    from experiments.io import atomic_write_text
+
+    out_dir = Path(out_dir) if out_dir is not None else MODELS_DIR
+    path = atomic_write_text(out_dir / "srm.xml", build_xml(params))
+    atomic_write_text(out_dir / "scene.xml", SCENE_XML)
+    return path

@@ -1,0 +1,226 @@
+"""The twin: MuJoCo physics + hysteretic element + pneumatics + EM sensor + CC reduction.
+
+``Twin.step(A)`` holds the signed pressure command A (bar) for one sensor period (zero-order hold),
+runs the physics substeps, and samples the sensor. ``observe()`` is what a lab measures;
+``truth()`` is what only a twin can know (z_true, the joint angles, the CC residual).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from twin import hysteresis, names
+from twin.mjcf import build_model
+from twin.params import SRMParams, load_params
+from twin.pneumatics import GROUP_PROJECTIONS, command_to_pressures
+from twin.reduction import Reduction
+from twin.sensors import EMSensor, Measurement, tip_angle_from_axis
+
+_STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
+
+
+class SimulationDiverged(RuntimeError):
+    """The physics produced NaN/Inf or a MuJoCo warning; carries the last good state."""
+
+    def __init__(self, message: str, *, time: float, last_good_state: dict[str, Any]):
+        super().__init__(message)
+        self.time = time
+        self.last_good_state = last_good_state
+
+
+@dataclass(frozen=True)
+class Truth:
+    """Ground truth at the current sample (for evaluation and recordings, never for control)."""
+
+    t: float  # s
+    x1: float  # rad, true tip angle
+    x2: float  # rad/s, true tip rate
+    z_true: float  # N m, true hysteresis moment of eq. 1b
+    tau: float  # N m, actuation moment of the current (lagged) regulator pressures
+    qpos: np.ndarray  # rad, hinge angles (N,)
+    cc_residual: float  # rad, N x RMS deviation of the hinge angles from their mean
+    pressures: np.ndarray  # bar, the three group pressures after the regulator lag
+    command_pressures: np.ndarray  # bar, the regulator set points
+    saturated: bool  # the last command exceeded the regulators' range
+
+
+def check_warnings(data: mujoco.MjData) -> list[str]:
+    """Names of the MuJoCo warnings raised so far (Menagerie's model test treats them as errors)."""
+    return [
+        mujoco.mjtWarning(i).name for i in range(len(data.warning)) if data.warning[i].number > 0
+    ]
+
+
+class Twin:
+    """A seeded twin of the SRM. Same parameters and seed -> the same trajectory, bit for bit."""
+
+    def __init__(
+        self,
+        params: SRMParams | None = None,
+        seed: int = 0,
+        *,
+        model: mujoco.MjModel | None = None,
+    ) -> None:
+        self.params = params if params is not None else load_params()
+        self.model = model if model is not None else build_model(self.params)
+        self.data = mujoco.MjData(self.model)
+        self.element, dofs = hysteresis.from_model(self.model)
+        if self.element is None:
+            dofs = np.array(
+                [
+                    self.model.jnt_dofadr[self.model.joint(names.bend_joint(i)).id]
+                    for i in range(1, self.params.simulation.n_links + 1)
+                ]
+            )
+        self.dofs = dofs
+        n = len(dofs)
+        # Slices give views (no copies) in the hot loop when the hinges are contiguous.
+        contiguous = np.array_equal(dofs, np.arange(dofs[0], dofs[0] + n))
+        self._sel = slice(int(dofs[0]), int(dofs[0]) + n) if contiguous else dofs
+        self.reduction = Reduction(self.model, dofs)
+        self.gamma = self.params.pneumatic_gain  # N m/bar
+        self.substeps = self.params.substeps
+        self.period = 1.0 / self.params.sensor.rate
+        self._tip = self.model.site(names.TIP_SITE).id
+        self._act_ids = [self.model.actuator(names.group_actuator(g)).id for g in range(3)]
+        self._home = self.model.key("home").id
+        self._state_size = mujoco.mj_stateSize(self.model, _STATE_SPEC)
+        self.seed = seed
+        self.reset()
+
+    # --- lifecycle --------------------------------------------------------------------------
+    def reset(self, seed: int | None = None) -> Measurement:
+        """Back to the clamped, straight, unpressurised rest with virgin hysteresis."""
+        if seed is not None:
+            self.seed = seed
+        self.rng = np.random.default_rng(self.seed)
+        mujoco.mj_resetDataKeyframe(self.model, self.data, self._home)
+        mujoco.mj_forward(self.model, self.data)
+        self.hstate = (
+            self.element.reset(self.data.qpos[self._sel]) if self.element is not None else None
+        )
+        s = self.params.sensor
+        self.sensor = EMSensor(
+            rate=s.rate, noise=s.angle_noise, cutoff=s.velocity_cutoff, rng=self.rng
+        )
+        self.sensor.reset(self._tip_angle())
+        self.saturated = False
+        self.command = 0.0
+        self.sample_index = 0
+        self._measurement = Measurement(0.0, self.sensor.x1, 0.0)
+        return self._measurement
+
+    # --- stepping ---------------------------------------------------------------------------
+    def set_command(self, command: float) -> None:
+        """Set the regulators for a signed command A (bar); saturates like the hardware."""
+        pressures, self.saturated = command_to_pressures(
+            command, pressure_max=self.params.pneumatics.pressure_max
+        )
+        self.data.ctrl[self._act_ids] = pressures
+        self.command = float(command)
+
+    def physics_step(self) -> None:
+        """One physics step: the element's advance and compute, then mujoco.mj_step."""
+        if self.element is not None:
+            q = self.data.qpos[self._sel]
+            self.element.advance(self.hstate, q)
+            self.data.qfrc_applied[self._sel] = self.element.compute(
+                self.hstate, q, self.data.qvel[self._sel]
+            )
+        mujoco.mj_step(self.model, self.data)
+
+    def step(self, command: float) -> Measurement:
+        """Hold command A (bar) for one sensor period, then sample the sensor."""
+        last_good = self.get_state()
+        self.set_command(command)
+        for _ in range(self.substeps):
+            self.physics_step()
+        self._check(last_good)
+        self.sample_index += 1
+        x1, x2 = self.sensor.sample(self._tip_angle())
+        self._measurement = Measurement(self.sample_index * self.period, x1, x2)
+        return self._measurement
+
+    def _check(self, last_good: dict[str, Any]) -> None:
+        warnings = check_warnings(self.data)
+        finite = np.all(np.isfinite(self.data.qpos)) and np.all(np.isfinite(self.data.qvel))
+        if self.hstate is not None:
+            finite = finite and np.all(np.isfinite(self.hstate))
+        if warnings or not finite:
+            what = ", ".join(warnings) if warnings else "non-finite state"
+            t = self.data.time
+            self.set_state(last_good)
+            raise SimulationDiverged(
+                f"twin diverged near t = {t:.4f} s ({what}); restored the last good state "
+                f"(t = {last_good['time']:.4f} s). Reduce simulation.timestep or check the "
+                "parameters.",
+                time=t,
+                last_good_state=last_good,
+            )
+
+    def _tip_angle(self) -> float:
+        # mj_step leaves the kinematics at the step's start; refresh them so the sensor reads the
+        # tip frame at the sample instant (the MJCF's framexaxis sensor reads the same frame).
+        mujoco.mj_kinematics(self.model, self.data)
+        return tip_angle_from_axis(self.data.site_xmat[self._tip].reshape(3, 3)[:, 0])
+
+    # --- what a lab sees, what only a twin knows ----------------------------------------------
+    def observe(self) -> Measurement:
+        return self._measurement
+
+    def truth(self) -> Truth:
+        d = self.data
+        red = self.reduction
+        restoring = (
+            self.element.restoring_moment(self.hstate)
+            if self.element is not None
+            else np.zeros(len(self.dofs))
+        )
+        pressures = d.act[[self.model.actuator_actadr[i] for i in self._act_ids]].copy()
+        return Truth(
+            t=self.sample_index * self.period,
+            x1=red.tip_angle(d.qpos),
+            x2=red.tip_rate(d.qvel),
+            z_true=red.hysteresis_moment(restoring),
+            tau=self.gamma * float(GROUP_PROJECTIONS @ pressures),
+            qpos=d.qpos[self.dofs].copy(),
+            cc_residual=red.cc_residual(d.qpos),
+            pressures=pressures,
+            command_pressures=d.ctrl[self._act_ids].copy(),
+            saturated=self.saturated,
+        )
+
+    # --- save / restore ---------------------------------------------------------------------
+    def get_state(self) -> dict[str, Any]:
+        """Everything the continuation depends on: physics, hysteresis, sensor, noise stream."""
+        physics = np.empty(self._state_size)
+        mujoco.mj_getState(self.model, self.data, physics, _STATE_SPEC)
+        return {
+            "time": float(self.data.time),
+            "physics": physics,
+            "hysteresis": None if self.hstate is None else self.hstate.copy(),
+            "sensor": self.sensor.get_state(),
+            "rng": self.rng.bit_generator.state,
+            "saturated": self.saturated,
+            "command": self.command,
+            "sample_index": self.sample_index,
+            "measurement": self._measurement,
+        }
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        mujoco.mj_setState(self.model, self.data, state["physics"], _STATE_SPEC)
+        mujoco.mj_forward(self.model, self.data)
+        if self.hstate is not None:
+            self.hstate[...] = state["hysteresis"]
+        self.sensor.set_state(state["sensor"])
+        self.rng.bit_generator.state = state["rng"]
+        self.saturated = state["saturated"]
+        self.command = state["command"]
+        self.sample_index = state["sample_index"]
+        self._measurement = state["measurement"]
+        for w in self.data.warning:
+            w.number = 0
