@@ -52,15 +52,18 @@ class HysteresisElement(ABC):
 
     def __init__(self, params: np.ndarray) -> None:
         params = np.asarray(params, dtype=float)
-        if params.ndim != 2 or params.shape[1] != self.nparam(params):
+        if params.ndim not in (2, 3) or params.shape[-1] != self.nparam(params):
             raise ValueError(
-                f"{self.type_name}: expected params of shape (njoint, {self.nparam(params)}), "
-                f"got {params.shape}"
+                f"{self.type_name}: expected params of shape ([nsim,] njoint, "
+                f"{self.nparam(params)}), got {params.shape}"
             )
         if not np.all(np.isfinite(params)):
             raise ValueError(f"{self.type_name}: parameters must be finite")
+        # (njoint, nparam) for one simulation, or (nsim, njoint, nparam) for a batch whose
+        # simulations differ; the columns are kept as contiguous arrays for the hot loop.
         self.params = params
-        self.njoint = params.shape[0]
+        self.njoint = params.shape[-2]
+        self.cols = [np.ascontiguousarray(params[..., k]) for k in range(params.shape[-1])]
 
     def nparam(self, params: np.ndarray) -> int:
         return len(self.param_names)
@@ -111,25 +114,16 @@ class BoucWen(HysteresisElement):
         return 2  # u, q_prev
 
     def advance(self, state: np.ndarray, qpos: np.ndarray) -> None:
-        p = self.params
+        k_h, q_y, a, n, b0, b1, b2, b3, b4, b5, b6 = self.cols
         u = state[..., 0]
         dq = qpos - state[..., 1]
         sdq, su, sq = np.sign(dq), np.sign(u), np.sign(qpos)
-        psi = (
-            p[:, 4]
-            + p[:, 5] * sdq * su
-            + p[:, 6] * sq * sdq
-            + p[:, 7] * sq * su
-            + p[:, 8] * sdq
-            + p[:, 9] * su
-            + p[:, 10] * sq
-        )
-        state[..., 0] = u + dq / p[:, 1] * (p[:, 2] - np.abs(u) ** p[:, 3] * psi)
+        psi = b0 + b1 * sdq * su + b2 * sq * sdq + b3 * sq * su + b4 * sdq + b5 * su + b6 * sq
+        state[..., 0] = u + dq / q_y * (a - np.abs(u) ** n * psi)
         state[..., 1] = qpos
 
     def restoring_moment(self, state: np.ndarray) -> np.ndarray:
-        p = self.params
-        return p[:, 0] * p[:, 1] * state[..., 0]
+        return self.cols[0] * self.cols[1] * state[..., 0]
 
     def compute(self, state: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
         return -self.restoring_moment(state)
@@ -149,17 +143,17 @@ class PrandtlIshlinskii(HysteresisElement):
     param_names = ("k_h", "r_j...", "w_j...")
 
     def nparam(self, params: np.ndarray) -> int:
-        ncol = params.shape[1] if params.ndim == 2 else 0
+        ncol = params.shape[-1] if params.ndim in (2, 3) else 0
         if ncol < 3 or (ncol - 1) % 2:
             return -1  # forces the shape error in __init__
         return ncol
 
     def __init__(self, params: np.ndarray) -> None:
         super().__init__(params)
-        m = (self.params.shape[1] - 1) // 2
+        m = (self.params.shape[-1] - 1) // 2
         self.nop = m
-        self.r = self.params[:, 1 : 1 + m]
-        self.w = self.params[:, 1 + m :]
+        self.r = self.params[..., 1 : 1 + m]
+        self.w = self.params[..., 1 + m :]
         if np.any(self.r <= 0):
             raise ValueError("prandtl_ishlinskii: thresholds must be positive")
 
@@ -174,7 +168,7 @@ class PrandtlIshlinskii(HysteresisElement):
         state[..., -1] = qpos
 
     def restoring_moment(self, state: np.ndarray) -> np.ndarray:
-        return self.params[:, 0] * np.sum(self.w * state[..., :-1], axis=-1)
+        return self.params[..., 0] * np.sum(self.w * state[..., :-1], axis=-1)
 
     def compute(self, state: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
         return -self.restoring_moment(state)

@@ -1,0 +1,184 @@
+"""A batch of twins on ``mujoco.batch.Batch``, the hysteretic element vectorised across them.
+
+``mujoco.batch`` refuses Python physics callbacks, so the element runs between batch calls: every
+physics step, one numpy ``advance``/``compute`` over all (simulation, joint) pairs writes
+``qfrc_applied``, then one ``Batch.step`` advances every simulation on all cores. The order of
+operations per simulation is the single ``Twin``'s exactly, so a batch reproduces single twins bit
+for bit (``tests/twin/test_batch.py``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import mujoco
+import mujoco.batch
+import numpy as np
+
+from twin import hysteresis, names
+from twin.mjcf import build_model
+from twin.params import SRMParams, load_params
+from twin.pneumatics import GROUP_PROJECTIONS, command_to_pressures
+from twin.sensors import EMSensor, tip_angle_from_axis
+
+
+class BatchTwin:
+    """nsim twins; simulation i has parameters params[i] (or one set for all) and seed seeds[i].
+
+    All parameter sets must share the discretisation (n_links), timestep, sensor rate and element
+    type, so that the simulations have one MjData layout and step in lockstep.
+    """
+
+    def __init__(
+        self,
+        params: SRMParams | Sequence[SRMParams] | None = None,
+        *,
+        seeds: Sequence[int],
+        nthread: int = 0,
+    ) -> None:
+        seeds = [int(s) for s in seeds]
+        if not seeds:
+            raise ValueError("BatchTwin needs at least one seed, got an empty sequence")
+        nsim = len(seeds)
+        if params is None or isinstance(params, SRMParams):
+            plist = [params if params is not None else load_params()] * nsim
+            shared = True
+        else:
+            plist = list(params)
+            shared = False
+            if len(plist) != nsim:
+                raise ValueError(f"expected {nsim} parameter sets (one per seed), got {len(plist)}")
+        p0 = plist[0]
+        for p in plist[1:]:
+            same = (
+                p.simulation.n_links == p0.simulation.n_links
+                and p.simulation.timestep == p0.simulation.timestep
+                and p.sensor.rate == p0.sensor.rate
+                and p.hysteresis.type == p0.hysteresis.type
+                and len(p.hysteresis.pi_thresholds) == len(p0.hysteresis.pi_thresholds)
+            )
+            if not same:
+                raise ValueError(
+                    "every parameter set of a batch must share simulation.n_links, timestep, "
+                    "sensor.rate and hysteresis.type"
+                )
+        self.params = plist
+        self.nsim = nsim
+        self.seeds = seeds
+        models = [build_model(p) for p in ([p0] if shared else plist)]
+        self.model = models[0]
+        self.batch = mujoco.batch.Batch(self.model, nsim, nthread=nthread)
+        if not shared:
+            self.batch.set_models(models)
+        self._models = models
+        element, dofs = hysteresis.from_model(self.model)
+        if element is not None and not shared:
+            rows = np.stack([hysteresis.from_model(m)[0].params for m in models])
+            element = hysteresis.make_element(element.type_name, rows)
+        self.element = element
+        if element is None:
+            dofs = np.array(
+                [
+                    self.model.jnt_dofadr[self.model.joint(names.bend_joint(i)).id]
+                    for i in range(1, p0.simulation.n_links + 1)
+                ]
+            )
+        self.dofs = dofs
+        self.gamma = np.array([p.pneumatic_gain for p in plist])  # N m/bar, per simulation
+        self.substeps = p0.substeps
+        self.period = 1.0 / p0.sensor.rate
+        self._act_ids = [self.model.actuator(names.group_actuator(g)).id for g in range(3)]
+        self._act_adr = [self.model.actuator_actadr[i] for i in self._act_ids]
+        self._tip = self.model.site(names.TIP_SITE).id
+        self._home = self.model.key("home").id
+        self.qpos = self.batch.bind("qpos")
+        self.qvel = self.batch.bind("qvel")
+        self.ctrl = self.batch.bind("ctrl")
+        self.act = self.batch.bind("act")
+        self.qfrc_applied = self.batch.bind("qfrc_applied")
+        self.site_xmat = self.batch.bind("site_xmat")
+        self.reset()
+
+    def reset(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every simulation back to its rest, virgin hysteresis, its own seeded noise stream."""
+        self.batch.reset(keyframe=np.full(self.nsim, self._home))
+        self.rngs = [np.random.default_rng(s) for s in self.seeds]
+        q = self.qpos[:, self.dofs]
+        self.hstate = self.element.reset(q) if self.element is not None else None
+        self.sensors = [
+            EMSensor(
+                rate=p.sensor.rate,
+                noise=p.sensor.angle_noise,
+                cutoff=p.sensor.velocity_cutoff,
+                rng=rng,
+            )
+            for p, rng in zip(self.params, self.rngs, strict=True)
+        ]
+        x1 = self.tip_angles()
+        for sensor, angle in zip(self.sensors, x1, strict=True):
+            sensor.reset(float(angle))
+        self.saturated = np.zeros(self.nsim, dtype=bool)
+        self.sample_index = 0
+        return self._measure()
+
+    def tip_angles(self) -> np.ndarray:
+        """The tip frames' bending angles (rad), as the EM sensor reads them."""
+        x = self.site_xmat[:, self._tip].reshape(self.nsim, 3, 3)[:, :, 0]
+        # math.atan2 per simulation, as Twin does: np.arctan2 may differ in the last bit.
+        return np.array([tip_angle_from_axis(row) for row in x])
+
+    def truth_x1(self) -> np.ndarray:
+        """True tip angles from the joint sums (rad), (nsim,)."""
+        # Row by row, the single Twin's reduction order (an axis-1 sum may reorder the adds).
+        return np.array([np.sum(row) for row in self.qpos[:, self.dofs]])
+
+    def z_true(self) -> np.ndarray:
+        """True hysteresis moments (N m), (nsim,)."""
+        if self.element is None:
+            return np.zeros(self.nsim)
+        restoring = self.element.restoring_moment(self.hstate)
+        j = np.full(restoring.shape[1], 1.0 / restoring.shape[1])
+        return np.array([float(j @ row) for row in restoring])
+
+    def tau(self) -> np.ndarray:
+        """Actuation moments of the current regulator pressures (N m), (nsim,)."""
+        return self.gamma * (self.act[:, self._act_adr] @ GROUP_PROJECTIONS)
+
+    def step(self, commands: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Hold commands (nsim,) bar for one sensor period; returns the sensors' (x1, x2)."""
+        commands = np.asarray(commands, dtype=float)
+        if commands.shape != (self.nsim,):
+            raise ValueError(f"expected commands of shape ({self.nsim},), got {commands.shape}")
+        pmax = [p.pneumatics.pressure_max for p in self.params]
+        for i, a in enumerate(commands):
+            pressures, self.saturated[i] = command_to_pressures(a, pressure_max=pmax[i])
+            self.ctrl[i, self._act_ids] = pressures
+        dofs = self.dofs
+        for k in range(self.substeps):
+            if self.element is not None:
+                q = self.qpos[:, dofs]
+                self.element.advance(self.hstate, q)
+                self.qfrc_applied[:, dofs] = self.element.compute(
+                    self.hstate, q, self.qvel[:, dofs]
+                )
+            last = k == self.substeps - 1
+            # On the last substep refresh the kinematics, as Twin does, for the sensor.
+            stage = mujoco.mjtStage.mjSTAGE_POS if last else mujoco.mjtStage.mjSTAGE_NONE
+            self.batch.step(stage=int(stage))
+        if not (np.all(np.isfinite(self.qpos)) and np.all(np.isfinite(self.qvel))):
+            raise RuntimeError(
+                f"a batched twin diverged near t = {(self.sample_index + 1) * self.period:.3f} s"
+            )
+        self.sample_index += 1
+        return self._measure(sample=True)
+
+    def _measure(self, sample: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        x1 = self.tip_angles()
+        out1 = np.empty(self.nsim)
+        out2 = np.empty(self.nsim)
+        for i, sensor in enumerate(self.sensors):
+            if sample:
+                out1[i], out2[i] = sensor.sample(float(x1[i]))
+            else:
+                out1[i], out2[i] = sensor.get_state()
+        return out1, out2
