@@ -114,7 +114,7 @@ class BoucWen(HysteresisElement):
         return 2  # u, q_prev
 
     def advance(self, state: np.ndarray, qpos: np.ndarray) -> None:
-        k_h, q_y, a, n, b0, b1, b2, b3, b4, b5, b6 = self.cols
+        _, q_y, a, n, b0, b1, b2, b3, b4, b5, b6 = self.cols
         u = state[..., 0]
         dq = qpos - state[..., 1]
         sdq, su, sq = np.sign(dq), np.sign(u), np.sign(qpos)
