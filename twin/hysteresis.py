@@ -113,13 +113,28 @@ class BoucWen(HysteresisElement):
     def nstate(self) -> int:
         return 2  # u, q_prev
 
+    def __init__(self, params: np.ndarray) -> None:
+        super().__init__(params)
+        _, q_y, _, n, *betas = self.cols
+        self._inv_qy = 1.0 / q_y
+        self._linear = bool(np.all(n == 1.0))  # |u|^1: skip the power in the hot loop
+        self._active = [bool(np.any(b != 0.0)) for b in betas]  # terms that contribute
+
     def advance(self, state: np.ndarray, qpos: np.ndarray) -> None:
-        _, q_y, a, n, b0, b1, b2, b3, b4, b5, b6 = self.cols
+        _, _, a, n, b0, b1, b2, b3, b4, b5, b6 = self.cols
+        on = self._active
         u = state[..., 0]
         dq = qpos - state[..., 1]
-        sdq, su, sq = np.sign(dq), np.sign(u), np.sign(qpos)
-        psi = b0 + b1 * sdq * su + b2 * sq * sdq + b3 * sq * su + b4 * sdq + b5 * su + b6 * sq
-        state[..., 0] = u + dq / q_y * (a - np.abs(u) ** n * psi)
+        sdq, su = np.sign(dq), np.sign(u)
+        # psi grouped by sgn(dq) and sgn(u); terms whose coefficients are all zero are skipped.
+        psi = b0 + sdq * (b1 * su + b4) if on[1] or on[4] else b0 + 0.0 * u
+        if on[5]:
+            psi = psi + b5 * su
+        if on[2] or on[3] or on[6]:
+            sq = np.sign(qpos)
+            psi = psi + sq * (b2 * sdq + b3 * su + b6)
+        mag = np.abs(u) if self._linear else np.abs(u) ** n
+        state[..., 0] = u + dq * self._inv_qy * (a - mag * psi)
         state[..., 1] = qpos
 
     def restoring_moment(self, state: np.ndarray) -> np.ndarray:
