@@ -1,0 +1,268 @@
+"""``srm bench``: speed, measured as ratios side by side in one run (never as timed asserts).
+
+Every figure is the median over repeats after a warm-up, with the compared variants alternated
+within each repeat so that machine load affects both alike. Seeds are fixed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from experiments.cli import add_common
+from experiments.io import atomic_write_json
+from twin.params import SRMParams, load_params
+from twin.twin import Twin
+
+
+def _per_call(fn: Callable[[], object], n: int) -> float:
+    """Seconds per call of fn, over n calls."""
+    t0 = time.perf_counter()
+    for _ in range(n):
+        fn()
+    return (time.perf_counter() - t0) / n
+
+
+def alternate(
+    variants: dict[str, Callable[[], object]], *, n: int, repeats: int, warmup: int = 1
+) -> dict[str, float]:
+    """Median seconds per call of each variant, the variants interleaved within every repeat."""
+    for _ in range(warmup):
+        for fn in variants.values():
+            _per_call(fn, max(1, n // 10))
+    times: dict[str, list[float]] = {k: [] for k in variants}
+    for _ in range(repeats):
+        for name, fn in variants.items():
+            times[name].append(_per_call(fn, n))
+    return {k: statistics.median(v) for k, v in times.items()}
+
+
+def bench_step_overhead(params: SRMParams, *, samples: int, repeats: int) -> dict[str, float]:
+    """A full twin sample (element, pneumatics, sensor, reduction) over bare mj_steps of the model."""
+    twin = Twin(params, seed=0)
+    bare = mujoco.MjData(twin.model)
+    bare.ctrl[:] = [1.0, 0.0, 0.0]
+    rng = np.random.default_rng(0)
+    commands = iter(rng.uniform(-2, 2, 10**7))
+    substeps = twin.substeps
+
+    def twin_sample() -> None:
+        twin.step(next(commands))
+        twin.truth()
+
+    def bare_sample() -> None:
+        for _ in range(substeps):
+            mujoco.mj_step(twin.model, bare)
+
+    t = alternate({"twin": twin_sample, "bare": bare_sample}, n=samples, repeats=repeats)
+    return {
+        "step_overhead_ratio": t["twin"] / t["bare"],
+        "twin_step_us": t["twin"] / substeps * 1e6,
+        "bare_mj_step_us": t["bare"] / substeps * 1e6,
+    }
+
+
+def bench_realtime(params: SRMParams, *, seconds: float) -> float:
+    """Simulated seconds per wall second of the twin, one thread, a command every sample."""
+    twin = Twin(params, seed=0)
+    rng = np.random.default_rng(1)
+    n = int(seconds * params.sensor.rate)
+    commands = rng.uniform(-2, 2, n)
+    t0 = time.perf_counter()
+    for a in commands:
+        twin.step(a)
+    return seconds / (time.perf_counter() - t0)
+
+
+def bench_batch(params: SRMParams, *, nsim: int, samples: int, repeats: int) -> dict[str, float]:
+    """BatchTwin on all cores against a Python loop over single twins, same total work."""
+    from twin.batch import BatchTwin
+
+    rng = np.random.default_rng(2)
+    commands = rng.uniform(-2, 2, (samples, nsim))
+    batch = BatchTwin(params, seeds=range(nsim), nthread=0)
+    twins = [Twin(params, seed=i) for i in range(nsim)]
+
+    def run_batch() -> None:
+        for c in commands:
+            batch.step(c)
+
+    def run_loop() -> None:
+        for i, twin in enumerate(twins):
+            for a in commands[:, i]:
+                twin.step(a)
+
+    t = alternate({"batch": run_batch, "loop": run_loop}, n=1, repeats=repeats, warmup=0)
+    return {"batch_speedup": t["loop"] / t["batch"], "batch_nsim": nsim}
+
+
+def bench_links(params: SRMParams, *, samples: int, repeats: int) -> dict[str, Any]:
+    """Twin step time for N = 10, 20, 40, 80 links, and the fitted exponent of N."""
+    ns = (10, 20, 40, 80)
+    out = {}
+    for n in ns:
+        r = bench_step_overhead(
+            params.replace(simulation={"n_links": n}), samples=samples, repeats=repeats
+        )
+        out[str(n)] = {"twin_step_us": r["twin_step_us"], "bare_mj_step_us": r["bare_mj_step_us"]}
+    steps = [out[str(n)]["twin_step_us"] for n in ns]
+    exponent = float(np.polyfit(np.log(ns), np.log(steps), 1)[0])
+    return {"links_scaling": {"step_us": out, "exponent": exponent}}
+
+
+def bench_lstm(*, steps: int, repeats: int) -> dict[str, float]:
+    """One streaming estimator step (numpy) against torch's nn.LSTMCell step, same weights."""
+    import torch
+
+    from learn.estimator import (
+        EstimatorConfig,
+        LSTMEstimator,
+        Normalisation,
+        StreamingEstimator,
+        TorchStreamingEstimator,
+    )
+
+    torch.manual_seed(0)
+    config = EstimatorConfig()
+    norm = Normalisation(config.features, (0.0,) * 2, (1.0,) * 2)
+    model = LSTMEstimator(config, norm).eval()
+    fast, ref = StreamingEstimator(model), TorchStreamingEstimator(model)
+    rng = np.random.default_rng(3)
+    xs = rng.standard_normal((steps * 20, 2))
+    it_fast, it_ref = iter(xs), iter(xs)
+    t = alternate(
+        {
+            "numpy": lambda: fast.step(*next(it_fast)),
+            "torch": lambda: ref.step(*next(it_ref)),
+        },
+        n=steps,
+        repeats=repeats,
+    )
+    fast.reset()
+    ref.reset()
+    err = max(abs(fast.step(*x) - ref.step(*x)) for x in xs[:500])
+    return {
+        "lstm_step_us": t["numpy"] * 1e6,
+        "torch_lstmcell_step_us": t["torch"] * 1e6,
+        "lstm_speedup_vs_torch": t["torch"] / t["numpy"],
+        "lstm_max_abs_diff_vs_torch": float(err),
+    }
+
+
+def bench_training(*, epochs: int) -> dict[str, float]:
+    """Seconds per training epoch (Table I network, the default batches), projected to 5000."""
+    from learn.estimator import EstimatorConfig, Normalisation
+    from learn.train import TrainConfig, train_estimator
+
+    rng = np.random.default_rng(4)
+    features = rng.standard_normal((4, 3000, 2)).astype(np.float32)
+    target = (1e-4 * np.tanh(np.cumsum(features[..., 0], axis=1) / 30)).astype(np.float32)
+    norm = Normalisation(("x1", "x2"), (0.0, 0.0), (1.0, 1.0))
+    result = train_estimator(
+        features,
+        target,
+        normalisation=norm,
+        config=EstimatorConfig(),
+        train=TrainConfig(epochs=epochs),
+        progress=False,
+    )
+    per_epoch = result.wall_time / epochs
+    return {"train_epoch_s": per_epoch, "train_5000_epochs_projected_s": 5000 * per_epoch}
+
+
+def bench_reproduce_full(out: Path) -> dict[str, float]:
+    """Wall time of a default `srm reproduce` in a fresh directory."""
+    with tempfile.TemporaryDirectory(dir=out) as tmp:
+        t0 = time.perf_counter()
+        subprocess.run(
+            [sys.executable, "-m", "experiments.cli", "reproduce", "--out", tmp], check=True
+        )
+        return {"reproduce_default_wall_s": time.perf_counter() - t0}
+
+
+def machine() -> dict[str, Any]:
+    import scipy
+    import torch
+
+    return {
+        "cpu_count": os.cpu_count(),
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "mujoco": mujoco.__version__,
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "torch": torch.__version__,
+    }
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    add_common(parser)
+    parser.add_argument(
+        "--full", action="store_true", help="also time a default `srm reproduce` (minutes)"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    params = load_params(args.params)
+    quick = args.quick
+    reps = 3 if quick else 7
+    results: dict[str, Any] = {"machine": machine(), "quick": quick}
+    stages: list[tuple[str, Callable[[], dict[str, Any]]]] = [
+        (
+            "step overhead",
+            lambda: bench_step_overhead(params, samples=20 if quick else 100, repeats=reps),
+        ),
+        (
+            "realtime",
+            lambda: {"realtime_factor": bench_realtime(params, seconds=4.0 if quick else 20.0)},
+        ),
+        ("batch", lambda: bench_batch(params, nsim=8, samples=10 if quick else 50, repeats=reps)),
+        ("lstm", lambda: bench_lstm(steps=500 if quick else 5000, repeats=reps)),
+        ("training", lambda: bench_training(epochs=20 if quick else 200)),
+        ("links", lambda: bench_links(params, samples=5 if quick else 25, repeats=3)),
+    ]
+    if args.full:
+        stages.append(("reproduce", lambda: bench_reproduce_full(Path(args.out))))
+    Path(args.out).mkdir(parents=True, exist_ok=True)
+    from tqdm import tqdm
+
+    for name, fn in tqdm(stages, desc="bench", unit="stage"):
+        results.update(fn())
+        del name
+    path = atomic_write_json(Path(args.out) / "bench.json", results)
+    print(format_table(results))
+    print(f"wrote {path}")
+    return 0
+
+
+def format_table(results: dict[str, Any]) -> str:
+    m = results["machine"]
+    lines = [
+        f"srm bench on {m['cpu_count']} CPUs, {m['platform']}",
+        f"python {m['python']}, mujoco {m['mujoco']}, numpy {m['numpy']}, torch {m['torch']}",
+        "",
+        f"{'metric':<34} {'value':>12}",
+    ]
+    for key, value in results.items():
+        if isinstance(value, float):
+            lines.append(f"{key:<34} {value:>12.4g}")
+        elif isinstance(value, int) and not isinstance(value, bool):
+            lines.append(f"{key:<34} {value:>12d}")
+    scaling = results.get("links_scaling")
+    if scaling:
+        for n, row in scaling["step_us"].items():
+            lines.append(f"{'twin step us, N = ' + n:<34} {row['twin_step_us']:>12.4g}")
+        lines.append(f"{'links scaling exponent':<34} {scaling['exponent']:>12.3g}")
+    return "\n".join(lines)
