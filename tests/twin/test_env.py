@@ -1,0 +1,271 @@
+"""dm_control integration: dm_control suite_test's invariants, plus the twin in the loop."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from absl.testing import absltest
+from dm_env import test_utils
+
+from twin import env as twin_env
+from twin.params import load_params
+from twin.twin import Twin
+
+PARAMS = load_params()
+KINDS = twin_env.REFERENCE_KINDS
+
+
+def _config(kind: str) -> twin_env.TrackingConfig:
+    return twin_env.TrackingConfig(reference=twin_env.ReferenceConfig(kind=kind))
+
+
+def _rollout(env, *, policy_seed: int, n_steps: int) -> dict[str, np.ndarray]:
+    """Uniform random actions within the spec (dm_control suite_test's policy), recorded."""
+    spec = env.action_spec()
+    rng = np.random.default_rng(policy_seed)
+    ts = env.reset()
+    out = {"measurement": [], "reference": [], "reward": [], "qpos": [], "z": []}
+    for _ in range(n_steps):
+        ts = env.step(rng.uniform(spec.minimum, spec.maximum, size=spec.shape))
+        out["measurement"].append(ts.observation["measurement"])
+        out["reference"].append(ts.observation["reference"])
+        out["reward"].append(ts.reward)
+        out["qpos"].append(env.physics.joint_angles())
+        out["z"].append(env.physics.hysteresis_moment())
+    return {k: np.asarray(v) for k, v in out.items()}
+
+
+# --- suite_test's invariants ----------------------------------------------------------------------
+@pytest.mark.parametrize("kind", KINDS)
+def test_same_seed_same_trajectory_different_seeds_differ(kind):
+    a = _rollout(twin_env.load(seed=3, config=_config(kind)), policy_seed=0, n_steps=75)
+    b = _rollout(twin_env.load(seed=3, config=_config(kind)), policy_seed=0, n_steps=75)
+    c = _rollout(twin_env.load(seed=4, config=_config(kind)), policy_seed=0, n_steps=75)
+    for key in a:
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)  # bit for bit
+    assert not np.array_equal(a["measurement"], c["measurement"])  # sensor noise
+    assert not np.array_equal(a["reference"], c["reference"])
+
+
+def test_episodes_restart_at_rest_with_a_new_reference():
+    env = twin_env.load(seed=5, time_limit=1.0)
+    first = env.reset()
+    while not env.step([1.5]).last():
+        pass
+    assert abs(env.physics.tip_angle()) > 0.05 and env.physics.hysteresis_moment() != 0.0
+    second = env.reset()
+    np.testing.assert_array_equal(env.physics.joint_angles(), 0.0)
+    np.testing.assert_array_equal(env.physics.chamber_pressures(), 0.0)
+    assert env.physics.hysteresis_moment() == 0.0  # virgin element
+    assert second.observation["reference"][0] != first.observation["reference"][0]
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_observations_match_spec_and_rewards_are_bounded(kind):
+    time_limit = 4.0  # s
+    env = twin_env.load(seed=1, time_limit=time_limit, config=_config(kind))
+    obs_spec = env.observation_spec()
+    spec = env.action_spec()
+    rng = np.random.default_rng(2)
+    ts = env.reset()
+    steps = 0
+    while True:
+        assert set(ts.observation) == set(obs_spec)
+        for name, value in ts.observation.items():
+            assert value.shape == obs_spec[name].shape and value.dtype == obs_spec[name].dtype
+            obs_spec[name].validate(value)
+            assert np.all(np.isfinite(value)), name
+        if ts.last():
+            break
+        ts = env.step(rng.uniform(spec.minimum, spec.maximum, size=spec.shape))
+        steps += 1
+        assert isinstance(ts.reward, float) and 0.0 <= ts.reward <= 1.0
+        assert ts.discount == 1.0
+    assert steps == round(time_limit * PARAMS.sensor.rate)
+    assert env.control_timestep() == pytest.approx(1.0 / PARAMS.sensor.rate)
+
+
+class DmEnvConformanceTest(test_utils.EnvironmentTestMixin, absltest.TestCase):
+    """dm_env's own conformance checks (reset/step/spec) on the tracking environment."""
+
+    def make_object_under_test(self):
+        return twin_env.load(seed=0, time_limit=2.0)
+
+
+# --- action -------------------------------------------------------------------------------------
+def test_action_spec_is_the_command_limit_and_is_enforced():
+    env = twin_env.load(seed=0)
+    spec = env.action_spec()
+    lim = PARAMS.pneumatics.command_limit
+    assert spec.shape == (1,) and spec.dtype == np.float64
+    np.testing.assert_array_equal(spec.minimum, -lim)
+    np.testing.assert_array_equal(spec.maximum, lim)
+
+    over, at = twin_env.load(seed=0), twin_env.load(seed=0)
+    over.reset()
+    at.reset()
+    for _ in range(20):
+        over.step([-3.0 * lim])  # beyond the spec (and the regulators): clipped to the spec
+        at.step([-lim])
+    np.testing.assert_array_equal(over.physics.joint_angles(), at.physics.joint_angles())
+    assert over.physics.command == -lim and not over.physics.saturated
+    # Groups 1 and 2 carry a negative command; their lagged pressures approach |A| = lim.
+    np.testing.assert_allclose(over.physics.chamber_pressures()[1:], lim, rtol=1e-3)
+
+    env.reset()
+    with pytest.raises(ValueError, match="finite"):
+        env.step([math.nan])
+    with pytest.raises(ValueError, match="shape"):
+        env.step([0.1, 0.2])
+
+
+# --- the twin in the loop ------------------------------------------------------------------------
+def test_physics_steps_exactly_like_the_twin():
+    physics = twin_env.Physics.from_params(PARAMS)
+    physics.reset()
+    twin = Twin(PARAMS, seed=0)
+    commands = np.random.default_rng(7).uniform(-3.5, 3.5, 40)  # bar; some saturate
+    for command in commands:
+        twin.step(command)
+        physics.set_command(command)
+        physics.step(PARAMS.substeps)
+        truth = twin.truth()
+        np.testing.assert_array_equal(physics.data.qpos, twin.data.qpos)
+        np.testing.assert_array_equal(physics.data.qvel, twin.data.qvel)
+        np.testing.assert_array_equal(physics.chamber_pressures(), truth.pressures)
+        np.testing.assert_array_equal(physics.hysteresis_state(), twin.hstate)
+        assert physics.hysteresis_moment() == truth.z_true
+        assert physics.saturated == truth.saturated
+        # The sensor site's orientation agrees with the chain's tip angle at the sample instant.
+        assert physics.tip_angle() == pytest.approx(truth.x1, abs=1e-12)
+        assert physics.tip_rate() == pytest.approx(truth.x2, abs=1e-12)
+        # Twin.gamma is the parameters' gain, the model's actuators carry it to the XML's 6 digits.
+        assert physics.actuation_moment() == pytest.approx(truth.tau, rel=1e-5, abs=1e-12)
+    assert any(abs(c) > PARAMS.pneumatics.pressure_max for c in commands)
+
+
+def test_observations_are_the_twins_measurements_without_noise():
+    params = PARAMS.replace(sensor={"angle_noise": 0.0})
+    env = twin_env.load(seed=0, params=params)
+    twin = Twin(params, seed=0)
+    env.reset()
+    for command in np.random.default_rng(8).uniform(-2.0, 2.0, 40):
+        m = twin.step(command)
+        x1, x2 = env.step([command]).observation["measurement"]
+        assert x1 == pytest.approx(m.x1, abs=1e-12) and x2 == pytest.approx(m.x2, abs=1e-9)
+
+
+def _slow_cycle_loop(params, *, period: float = 20.0, amplitude: float = 2.0):
+    """Triangular command 0 -> +A, then one closed cycle +A -> -A -> +A: (A, x1, z) per sample."""
+    env = twin_env.load(seed=0, params=params, time_limit=math.inf)
+    env.reset()
+    dt = env.control_timestep()
+    n_quarter, n_cycle = round(period / 4 / dt), round(period / dt)
+
+    def command(k: int) -> float:
+        phase = (k * dt / period) % 1.0
+        return amplitude * (
+            4 * phase if phase < 0.25 else 2 - 4 * phase if phase < 0.75 else 4 * phase - 4
+        )
+
+    a, x1, z = [], [], []
+    for k in range(1, n_quarter + n_cycle + 1):
+        env.step([command(k)])
+        if k >= n_quarter:
+            a.append(command(k))
+            x1.append(env.physics.tip_angle())
+            z.append(env.physics.hysteresis_moment())
+    return np.array(a), np.array(x1), np.array(z)
+
+
+def test_hysteresis_element_is_active_in_the_environment():
+    a, x1, z = _slow_cycle_loop(PARAMS)
+    assert a[0] == pytest.approx(a[-1])  # closed in the command
+    area = abs(np.trapezoid(x1, a))  # rad bar, loop area in the (A, x1) plane
+    a0, x0, z0 = _slow_cycle_loop(PARAMS.replace(hysteresis={"type": "none"}))
+    area_lag_only = abs(np.trapezoid(x0, a0))  # the regulator lag and damping alone
+    assert np.max(np.abs(z)) > 0.0 and np.all(z0 == 0.0)
+    assert area > 3.0 * area_lag_only > 0.0
+
+
+def test_state_includes_the_hysteresis_memory():
+    physics = twin_env.Physics.from_params(PARAMS)
+    physics.reset()
+    physics.set_command(1.5)
+    physics.step(400)
+    saved = physics.get_state()
+    nh = physics.hysteresis_state().size
+    assert saved.shape == (physics.model.nq + physics.model.nv + physics.model.na + nh,)
+    clone = physics.copy()
+
+    def continue_(p):
+        p.set_command(-1.0)
+        p.step(300)
+        return p.joint_angles(), p.hysteresis_moment()
+
+    q_a, z_a = continue_(physics)
+    q_c, z_c = continue_(clone)
+    physics.set_state(saved)
+    q_b, z_b = continue_(physics)
+    np.testing.assert_array_equal(q_a, q_b)
+    np.testing.assert_array_equal(q_a, q_c)
+    assert z_a == z_b == z_c != 0.0
+
+
+# --- reward, reference, configuration -------------------------------------------------------------
+@pytest.mark.parametrize("kind", KINDS)
+def test_reward_rises_with_tracking(kind):
+    """A PI loop on the observations tracks the reference; doing nothing does not."""
+
+    def mean_reward(kp: float, ki: float) -> float:
+        env = twin_env.load(seed=1, time_limit=12.0, config=_config(kind))
+        ts, integral, rewards = env.reset(), 0.0, []
+        while not ts.last():
+            error = ts.observation["reference"][0] - ts.observation["measurement"][0]
+            integral += ki * env.control_timestep() * error
+            ts = env.step([np.clip(kp * error + integral, -2.0, 2.0)])
+            rewards.append(ts.reward)
+        return float(np.mean(rewards))
+
+    tracking, idle = mean_reward(1.0, 8.0), mean_reward(0.0, 0.0)
+    assert tracking > 0.7 and tracking > idle + 0.3
+
+
+def test_step_reference_holds_each_level_for_the_dwell():
+    cfg = twin_env.ReferenceConfig(kind="steps")
+    period = 1.0 / PARAMS.sensor.rate
+    ref = twin_env.Reference(cfg, period=period, rng=np.random.default_rng(0))
+    r = np.array([ref.value(), *(ref.advance() for _ in range(5000))])  # 200 s
+    assert np.all(np.abs(r[:, 0]) <= cfg.amplitude) and np.all(r[:, 1] == 0.0)
+    switches = np.flatnonzero(np.diff(r[:, 0]) != 0.0) + 1
+    holds = np.diff(np.concatenate([[0], switches])) * period  # s
+    assert len(switches) >= 20 and np.all(holds >= cfg.dwell - 1e-9)
+
+
+def test_sine_reference_is_continuous_and_its_rate_is_consistent():
+    cfg = twin_env.ReferenceConfig(kind="sine")
+    period = 1.0 / PARAMS.sensor.rate
+    ref = twin_env.Reference(cfg, period=period, rng=np.random.default_rng(0))
+    r = np.array([ref.value(), *(ref.advance() for _ in range(5000))])
+    assert np.all(np.abs(r[:, 0]) <= cfg.amplitude)
+    max_slope = cfg.amplitude * 2 * math.pi * cfg.frequency_range[1]  # rad/s
+    assert np.max(np.abs(np.diff(r[:, 0]))) <= max_slope * period
+    # Trapezoidal integration of r2 reproduces r1 except across the redraws (each half period).
+    predicted = r[:-1, 0] + 0.5 * period * (r[:-1, 1] + r[1:, 1])
+    ok = np.abs(predicted - r[1:, 0]) < 1e-4
+    assert np.mean(ok) > 0.95 and np.std(r[:, 0]) > 0.1
+
+
+def test_bad_configuration_names_the_field():
+    with pytest.raises(ValueError, match=r"reference\.kind"):
+        twin_env.ReferenceConfig(kind="square")
+    with pytest.raises(ValueError, match=r"reference\.frequency_range"):
+        twin_env.ReferenceConfig(frequency_range=(0.3, 0.1))
+    with pytest.raises(ValueError, match=r"tracking\.margin"):
+        twin_env.TrackingConfig(margin=0.0)
+    with pytest.raises(ValueError, match="seed"):
+        twin_env.load(seed=-1)
+    with pytest.raises(ValueError, match="time_limit"):
+        twin_env.load(seed=0, time_limit=0.0)
