@@ -50,7 +50,7 @@ def alternate(
 
 
 def bench_step_overhead(params: SRMParams, *, samples: int, repeats: int) -> dict[str, float]:
-    """A full twin sample (element, pneumatics, sensor, reduction) over bare mj_steps of the model."""
+    """A full twin sample (element, pneumatics, sensor, reduction) over bare mj_steps."""
     twin = Twin(params, seed=0)
     bare = mujoco.MjData(twin.model)
     bare.ctrl[:] = [1.0, 0.0, 0.0]
