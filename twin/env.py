@@ -110,6 +110,21 @@ class Physics(dm_mujoco.Physics):
         new._command, new._saturated = self._command, self._saturated
         return new
 
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickle the hysteresis memory and command too (dm_control pickles the MjData only)."""
+        return {
+            "data": self.data,
+            "hysteresis": self.hysteresis_state(),
+            "command": self._command,
+            "saturated": self._saturated,
+        }
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        super().__setstate__(state["data"])
+        if self._hstate is not None:
+            self._hstate[...] = state["hysteresis"]
+        self._command, self._saturated = state["command"], state["saturated"]
+
     def _physics_state_items(self) -> list[np.ndarray]:
         """qpos, qvel, act (as dm_control) plus the element's state: get/set_state restore it."""
         items = list(super()._physics_state_items())

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import pickle
 
 import numpy as np
 import pytest
@@ -190,7 +191,7 @@ def test_hysteresis_element_is_active_in_the_environment():
     assert area > 3.0 * area_lag_only > 0.0
 
 
-def test_state_includes_the_hysteresis_memory():
+def test_state_copy_and_pickle_include_the_hysteresis_memory():
     physics = twin_env.Physics.from_params(PARAMS)
     physics.reset()
     physics.set_command(1.5)
@@ -199,6 +200,7 @@ def test_state_includes_the_hysteresis_memory():
     nh = physics.hysteresis_state().size
     assert saved.shape == (physics.model.nq + physics.model.nv + physics.model.na + nh,)
     clone = physics.copy()
+    unpickled = pickle.loads(pickle.dumps(physics))
 
     def continue_(p):
         p.set_command(-1.0)
@@ -207,11 +209,13 @@ def test_state_includes_the_hysteresis_memory():
 
     q_a, z_a = continue_(physics)
     q_c, z_c = continue_(clone)
+    q_u, z_u = continue_(unpickled)
     physics.set_state(saved)
     q_b, z_b = continue_(physics)
     np.testing.assert_array_equal(q_a, q_b)
     np.testing.assert_array_equal(q_a, q_c)
-    assert z_a == z_b == z_c != 0.0
+    np.testing.assert_array_equal(q_a, q_u)
+    assert z_a == z_b == z_c == z_u != 0.0
 
 
 # --- reward, reference, configuration -------------------------------------------------------------
