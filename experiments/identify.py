@@ -1,0 +1,176 @@
+"""``srm identify``: paper II.C on the twin as a black box -> DIR/identification.json and Fig. 2.
+
+The identification sees only commands and the sensor's x1 (``control.identification``). The
+twin's own 1-DoF quantities (``twin.reduction``) are sampled afterwards into the ``truth`` entry,
+beside the estimates, so a reader sees the identification error; they never feed the estimates.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from control.identification import (
+    DecayConfig,
+    Identification,
+    SweepConfig,
+    identify,
+)
+from control.plant_model import PlantModel
+from experiments.cli import add_common
+from experiments.io import atomic_write, atomic_write_json
+from twin.params import SRMParams, load_params
+
+JSON_NAME = "identification.json"
+FIG_NAME = "fig2_hysteresis_loop.png"
+QUICK_STEP = 0.05  # bar; --quick: 50 mbar steps instead of the paper's 5 mbar
+TRUTH_POINTS = 101  # samples of the true R(x1), M(x1) over the identified range
+
+
+def sweep_config(*, quick: bool) -> SweepConfig:
+    """The paper's 5 mbar staircase, or 50 mbar for --quick."""
+    return SweepConfig(step=QUICK_STEP) if quick else SweepConfig()
+
+
+def _truth(params: SRMParams, idn: Identification, seed: int) -> dict[str, Any]:
+    """The twin's own D, R(x1), M(x1) over the identified range, with the estimates beside them."""
+    from twin.twin import Twin  # evaluation only, after the identification is complete
+
+    red = Twin(params=params, seed=seed).reduction
+    lo, hi = idn.restorative.x1_range
+    x1 = np.linspace(lo, hi, TRUTH_POINTS)
+    r_true = np.asarray(red.R(x1), dtype=float)
+    m_true = np.asarray(red.M(x1), dtype=float)
+    r_hat = np.asarray(idn.plant.R(x1), dtype=float)
+    m_hat = np.asarray(idn.plant.M(x1), dtype=float)
+    tau = idn.sweep.tau
+    span = float(tau.max() - tau.min())
+    d_true = float(red.D)
+    return {
+        "D": d_true,
+        "x1": x1.tolist(),
+        "R": r_true.tolist(),
+        "M": m_true.tolist(),
+        "hat_R": r_hat.tolist(),
+        "hat_M": m_hat.tolist(),
+        "errors": {
+            "D_relative": idn.plant.D / d_true - 1.0,
+            "D_inertia_route_relative": idn.damping.damping_inertia / d_true - 1.0,
+            "R_rms_of_moment_range": float(np.sqrt(np.mean((r_hat - r_true) ** 2)) / span),
+            "R_max_of_moment_range": float(np.max(np.abs(r_hat - r_true)) / span),
+            "M_max_relative": float(np.max(np.abs(m_hat / m_true - 1.0))),
+        },
+    }
+
+
+def _figure(idn: Identification, truth: dict[str, Any], path: Path) -> None:
+    """Paper Fig. 2: bending angle vs actuation moment, both branches and the fitted hat R."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    sw = idn.sweep
+    lo, hi = idn.restorative.x1_range
+    xg = np.linspace(lo, hi, 400)
+    fig, ax = plt.subplots(figsize=(6.4, 4.8))
+    ax.plot(sw.tau * 1e3, sw.x1_ascending, ".", ms=3, color="tab:blue", label="ascending")
+    ax.plot(sw.tau * 1e3, sw.x1_descending, ".", ms=3, color="tab:red", label="descending")
+    ax.plot(sw.tau * 1e3, sw.x1_mean, "-", lw=0.8, color="0.4", label="mean of the branches")
+    ax.plot(np.asarray(idn.plant.R(xg)) * 1e3, xg, "-", lw=1.8, color="k", label=r"fitted $\hat R$")
+    ax.plot(
+        np.asarray(truth["R"]) * 1e3,
+        truth["x1"],
+        "--",
+        lw=1.0,
+        color="tab:green",
+        label="twin's true R (evaluation)",
+    )
+    ax.set_xlabel(r"actuation moment $\tau$ (mN m)")
+    ax.set_ylabel(r"bending angle $x_1$ (rad)")
+    ax.set_title("Hysteresis loop (paper Fig. 2)")
+    ax.grid(True, lw=0.3)
+    ax.legend(loc="upper left", fontsize=8)
+    fig.tight_layout()
+    try:
+        atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=120))
+    finally:
+        plt.close(fig)
+
+
+def run_identification(
+    params: SRMParams,
+    out_dir: str | Path,
+    *,
+    quick: bool = False,
+    seed: int = 0,
+    sweep: SweepConfig | None = None,
+    decay: DecayConfig | None = None,
+    progress: bool = True,
+) -> PlantModel:
+    """Identify the plant on the twin (paper II.C), write DIR/identification.json and Fig. 2.
+
+    Everything is measured and fitted before anything is written, and the JSON is written last
+    and atomically: on an error no result file appears. ``sweep``/``decay`` override the profile.
+    """
+    from tqdm import tqdm
+
+    out_dir = Path(out_dir)
+    sweep = sweep or sweep_config(quick=quick)
+    decay = decay or DecayConfig()
+    n_holds = 2 * sweep.commands().size - 1
+    t0 = time.perf_counter()
+    with tqdm(total=n_holds, desc="static sweep", unit="hold", disable=not progress) as bar:
+        idn = identify(params, seed=seed, sweep=sweep, decay=decay, progress=bar.update)
+    wall = time.perf_counter() - t0
+    truth = _truth(params, idn, seed)
+
+    fit, dmp = idn.restorative, idn.damping
+    result = {
+        "damping": idn.plant.D,
+        "restorative": {"a": list(fit.map.a), "b": list(fit.map.b), "c": fit.map.c},
+        "r2": {"restorative": fit.r2, "damping": dmp.fit.r2},
+        "plant": idn.plant.to_dict(),
+        "loop": idn.sweep.to_dict(),
+        "restorative_fit": fit.to_dict(),
+        "damping_fit": dmp.to_dict(),
+        "decay_record": {"t": dmp.t.tolist(), "x1": dmp.x1.tolist()},
+        "truth": truth,
+        "config": {
+            "sweep": {k: getattr(sweep, k) for k in sweep.__dataclass_fields__},
+            "decay": {k: getattr(decay, k) for k in decay.__dataclass_fields__},
+        },
+        "meta": {
+            "seed": seed,
+            "quick": quick,
+            "hysteresis": params.hysteresis.type,
+            "params_digest": params.digest(),
+            "wall_s": wall,
+        },
+    }
+    _figure(idn, truth, out_dir / FIG_NAME)
+    atomic_write_json(out_dir / JSON_NAME, result)
+    return idn.plant
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    add_common(parser)
+    parser.add_argument(
+        "--no-progress", action="store_true", help="no progress bar on the static sweep"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    params = load_params(args.params)
+    out = Path(args.out)
+    plant = run_identification(
+        params, out, quick=args.quick, seed=args.seed, progress=not args.no_progress
+    )
+    print(f"hat D = {plant.D:.4g} N m s/rad; hat R: c = {plant.restorative.c:.4g} N m")
+    print(f"wrote {out / JSON_NAME}")
+    print(f"wrote {out / FIG_NAME}")
+    return 0
