@@ -84,10 +84,12 @@ class BatchTwin:
                 ]
             )
         self.dofs = dofs
-        self.gamma = np.array([p.pneumatic_gain for p in plist])  # N m/bar, per simulation
+        self._act_ids = [self.model.actuator(names.group_actuator(g)).id for g in range(3)]
+        # N m/bar per simulation, from the compiled models as Twin reads it.
+        gains = [float(m.actuator_gainprm[self._act_ids[0], 0]) for m in models]
+        self.gamma = np.array(gains if not shared else gains * nsim)
         self.substeps = p0.substeps
         self.period = 1.0 / p0.sensor.rate
-        self._act_ids = [self.model.actuator(names.group_actuator(g)).id for g in range(3)]
         self._act_adr = [self.model.actuator_actadr[i] for i in self._act_ids]
         self._tip = self.model.site(names.TIP_SITE).id
         self._home = self.model.key("home").id

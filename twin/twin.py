@@ -82,11 +82,12 @@ class Twin:
         contiguous = np.array_equal(dofs, np.arange(dofs[0], dofs[0] + n))
         self._sel = slice(int(dofs[0]), int(dofs[0]) + n) if contiguous else dofs
         self.reduction = Reduction(self.model, dofs)
-        self.gamma = self.params.pneumatic_gain  # N m/bar
+        self._act_ids = [self.model.actuator(names.group_actuator(g)).id for g in range(3)]
+        # N m/bar; read from the compiled model (the XML's digits), not recomputed.
+        self.gamma = float(self.model.actuator_gainprm[self._act_ids[0], 0])
         self.substeps = self.params.substeps
         self.period = 1.0 / self.params.sensor.rate
         self._tip = self.model.site(names.TIP_SITE).id
-        self._act_ids = [self.model.actuator(names.group_actuator(g)).id for g in range(3)]
         self._home = self.model.key("home").id
         self._state_size = mujoco.mj_stateSize(self.model, _STATE_SPEC)
         self.seed = seed
