@@ -4,10 +4,16 @@ A lab has a pressure command and the EM sensor's tip angle; so does this module.
 the twin's internals (its mass matrix, its hysteresis state, its truth): the twin is driven through
 ``reset()`` / ``step(command)`` and observed through ``Measurement.x1``.
 
-- Damping (paper II.C.1): a release from a deflected rest, recorded at a high sensor rate (the first
-  bending mode, about 10 Hz, is above the 25 Hz sensor's Nyquist frequency), the Hilbert envelope of
-  the free decay, a linear fit of its semi-log over an automatically chosen window, and
-  hat D = 2 sigma hat M(x_rest).
+- Damping (paper II.C.1): a short pressure pulse knocks the tip (or a release from a deflected
+  rest), the free decay is recorded at a high sensor rate (the first bending mode, about 10 Hz, is
+  above the 25 Hz sensor's Nyquist frequency), the Hilbert envelope of the decay is fitted
+  semi-logarithmically over an automatically chosen window, and the decay rate sigma becomes
+  hat D = 2 sigma hat K / omega_n^2, with hat K = d hat R / d x1 at rest from the identified
+  static map and omega_n the measured frequency. The textbook 2 sigma hat M (also reported) reads
+  the decay as the CC mode's; but the decay is of the rod's first bending mode, which is softer
+  than the CC mode (10.4 Hz against sqrt(hat K / hat M) = 13.1 Hz on the twin), and for damping
+  proportional to bending stiffness 2 sigma hat M is low by that frequency ratio squared (~0.62),
+  while D / K = 2 sigma / omega_n^2 holds for every mode.
 - Restorative moment (paper II.C.2, eq. 2): 5 mbar command steps held until the measured x1 settles,
   ascending then descending over the command range; the mean of the two branches is fitted by
   two 5th-order polynomials with one shared constant c (linear least squares).
@@ -328,8 +334,9 @@ def fit_envelope_decay(
     i_end = i_peak + int(below[0]) if below.size else x.size - n_tail
     if i_end - i_peak < 4:
         raise IdentificationError(
-            f"tip-angle record x1 is too noisy for the Hilbert fit: the envelope peak "
-            f"{env[i_peak]:.3g} rad is within {floor_factor} x the noise floor {floor:.3g} rad"
+            f"tip-angle record x1 is too short or too noisy for the Hilbert fit: the envelope "
+            f"peak {env[i_peak]:.3g} rad is within {floor_factor} x the floor {floor:.3g} rad of "
+            "its tail (the record must end at rest)"
         )
 
     period = 1.0 / f_osc

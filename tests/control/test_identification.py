@@ -1,0 +1,348 @@
+"""Paper II.C identification: the numerics on signals with known answers, then on the twin."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from control.identification import (
+    DecayConfig,
+    IdentificationError,
+    SettleCriterion,
+    SettlingError,
+    SweepConfig,
+    damping_from_decay,
+    damping_from_record,
+    damping_from_stiffness,
+    estimate_noise,
+    fit_envelope_decay,
+    fit_restorative,
+    hold_until_settled,
+    identify,
+    noise_at_rest,
+    nominal_inertia,
+    restorative_slope,
+)
+from control.plant_model import PlantModel, RestorativeMap, RodInertia
+from twin.params import load_params
+
+QUICK = SweepConfig(step=0.05)  # 50 mbar: the --quick staircase
+
+
+# ---------------------------------------------------------------------------------------------
+# Synthetic signals (independent of the twin)
+# ---------------------------------------------------------------------------------------------
+
+
+def free_decay(m, d, k, *, x0, rest, rate, duration, noise, rng, lag=0.0, lag_rate=20.0):
+    """Closed-form free decay of M x'' + D x' + K x = 0 about ``rest``, sampled with noise, plus an
+    optional non-oscillating start (``lag`` rad decaying at ``lag_rate`` 1/s, a regulator's lag)."""
+    t = np.arange(1, round(duration * rate) + 1) / rate
+    sigma = d / (2 * m)
+    wd = math.sqrt(k / m - sigma**2)
+    x = rest + x0 * np.exp(-sigma * t) * np.cos(wd * t + 0.4) + lag * np.exp(-lag_rate * t)
+    return t, x + noise * rng.standard_normal(t.size), sigma, wd / (2 * math.pi)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_envelope_fit_recovers_decay_rate_of_a_damped_oscillator(seed):
+    rng = np.random.default_rng(seed)
+    t, x, sigma, f = free_decay(
+        1.9e-6, 1.9e-5, 0.0129, x0=0.25, rest=-0.08, rate=500, duration=2.5, noise=1.7e-3,
+        rng=rng, lag=0.4,
+    )  # fmt: skip
+    fit = fit_envelope_decay(t, x)
+    assert fit.sigma == pytest.approx(sigma, rel=0.03)
+    assert fit.frequency == pytest.approx(f, rel=0.01)
+    assert fit.rest == pytest.approx(-0.08, abs=2e-3)
+    assert fit.r2 > 0.98
+    t0, t1 = fit.window
+    assert t[0] < t0 < t1 < t[-1]
+    # The window stops above the noise floor: the true envelope there is well above the noise.
+    assert 0.25 * math.exp(-sigma * t1) > 3 * 1.7e-3
+
+
+def test_both_damping_conversions_recover_d_of_a_one_dof_oscillator():
+    m, d, k = 1.9e-6, 1.9e-5, 0.0129  # kg m^2, N m s/rad, N m/rad
+    t, x, _, _ = free_decay(
+        m, d, k, x0=0.2, rest=0.0, rate=500, duration=2.5, noise=1e-3,
+        rng=np.random.default_rng(3),
+    )  # fmt: skip
+    fit = fit_envelope_decay(t, x)
+    assert damping_from_decay(fit.sigma, m) == pytest.approx(d, rel=0.03)
+    assert damping_from_stiffness(fit.sigma, fit.frequency, k) == pytest.approx(d, rel=0.03)
+
+
+def test_damping_from_record_uses_the_identified_stiffness_at_rest():
+    # A rod whose inertia the CC model overestimates (the decay is of a softer mode): the
+    # stiffness route still recovers D, the inertia route is off by the inertia ratio.
+    m_true, d, k = 3.0e-6, 1.9e-5, 0.0129
+    t, x, _, _ = free_decay(
+        m_true, d, k, x0=0.2, rest=0.0, rate=500, duration=2.5, noise=1e-3,
+        rng=np.random.default_rng(4),
+    )  # fmt: skip
+    inertia = RodInertia(mass_per_length=0.1716, length=0.06)  # M(0) = 1.85e-6 kg m^2
+    rmap = RestorativeMap(a=(k, 0, 0, 0, 0), b=(k, 0, 0, 0, 0), c=0.0)
+    res = damping_from_record(t, x, inertia, rmap)
+    assert res.method == "stiffness"
+    assert res.stiffness == pytest.approx(k)
+    assert res.damping == pytest.approx(d, rel=0.03)
+    assert res.damping_inertia == pytest.approx(d * float(inertia.M(0.0)) / m_true, rel=0.03)
+    assert damping_from_record(t, x, inertia).method == "inertia"
+
+
+@pytest.mark.parametrize(
+    ("x", "match"),
+    [
+        (np.array([]), "empty"),
+        (np.full(1000, 0.3), "constant"),
+        (0.1 * np.cos(2 * math.pi * 10 * np.arange(40) / 500), "too short"),
+        (np.r_[np.zeros(100), np.nan, np.zeros(100)], "non-finite"),
+    ],
+    ids=["empty", "constant", "too-short", "nan"],
+)
+def test_envelope_fit_rejects_bad_records_by_name(x, match):
+    t = np.arange(1, x.size + 1) / 500.0
+    with pytest.raises(IdentificationError, match=match):
+        fit_envelope_decay(t, x)
+
+
+def test_envelope_fit_rejects_a_record_cut_before_the_decay():
+    # 0.3 s of a slowly decaying oscillation: three periods, but not one e-fold above the floor.
+    t, x, _, _ = free_decay(
+        1.9e-6, 2e-6, 0.0129, x0=0.2, rest=0.0, rate=500, duration=0.3, noise=1e-3,
+        rng=np.random.default_rng(5),
+    )  # fmt: skip
+    with pytest.raises(IdentificationError, match="too short"):
+        fit_envelope_decay(t, x)
+
+
+def _regressors(x):
+    p = x[:, None] ** np.arange(1, 6)
+    neg = (x <= 0)[:, None]
+    return np.hstack([p * neg, p * ~neg, np.ones((x.size, 1))])
+
+
+def test_eq2_fit_recovers_piecewise_polynomial_coefficients_within_their_standard_errors():
+    rng = np.random.default_rng(7)
+    truth = RestorativeMap(
+        a=(0.013, 0.002, -0.004, 0.001, 0.0005), b=(0.012, -0.003, 0.005, 0.002, -0.001), c=-0.003
+    )
+    x = rng.uniform(-1.2, 1.0, 3000)
+    noise = 2e-6  # N m
+    fit = fit_restorative(x, truth(x) + noise * rng.standard_normal(x.size))
+    got = np.r_[fit.map.a, fit.map.b, fit.map.c]
+    want = np.r_[truth.a, truth.b, truth.c]
+    a_mat = _regressors(x)
+    stderr = noise * np.sqrt(np.diag(np.linalg.inv(a_mat.T @ a_mat)))
+    assert np.all(np.abs(got - want) < 4 * stderr), (got - want) / stderr
+    assert fit.rms == pytest.approx(noise, rel=0.1)
+    assert fit.r2 > 0.9999
+    # One constant c is shared: the map is continuous at x1 = 0.
+    assert fit.map(-1e-12) == pytest.approx(fit.map(1e-12), abs=1e-12)
+
+
+def test_eq2_fit_needs_points_on_both_sides_of_zero():
+    x = np.linspace(-1.0, 0.02, 100)  # only 1 point with x1 > 0
+    with pytest.raises(IdentificationError, match="x1 > 0"):
+        fit_restorative(x, 0.01 * x)
+
+
+def test_restorative_slope_is_the_derivative_of_eq2():
+    rmap = RestorativeMap(a=(0.013, 0.002, -0.004, 0.001, 0.0005), b=(0.012, 0, 0, 0, 0), c=0.0)
+    for x in (-0.7, -0.1, 0.3):
+        h = 1e-6
+        numeric = (rmap(x + h) - rmap(x - h)) / (2 * h)
+        assert restorative_slope(rmap, x) == pytest.approx(float(numeric), rel=1e-6)
+
+
+class FirstOrderPlant:
+    """x1 follows gain x command with time constant tau (s), sampled at rate (Hz), with noise."""
+
+    def __init__(self, *, gain=0.5, tau=0.1, rate=25.0, noise=1.7e-3, drift=0.0, seed=0):
+        self.a = math.exp(-1.0 / (tau * rate))
+        self.gain, self.noise, self.drift = gain, noise, drift / rate
+        self.x = self.creep = 0.0
+        self.rng = np.random.default_rng(seed)
+
+    def __call__(self, command: float) -> float:
+        self.x = self.a * self.x + (1 - self.a) * self.gain * command
+        self.creep += self.drift  # an unbounded creep, rad per sample
+        return self.x + self.creep + self.noise * self.rng.standard_normal()
+
+
+def test_settling_returns_the_steady_value_and_waits_for_the_transient():
+    plant = FirstOrderPlant(tau=0.3)
+    noise = estimate_noise(np.array([plant(0.0) for _ in range(200)]))
+    assert noise == pytest.approx(1.7e-3, rel=0.15)
+    crit = SettleCriterion(samples=10, tolerance=5 * noise, max_hold=500, skip=3)
+    value, held = hold_until_settled(plant, 1.0, crit)
+    assert value == pytest.approx(0.5, abs=4 * noise)
+    # A 0.3 s lag on a 0.5 rad step is far above the noise for ~1.5 s: it must wait that out.
+    assert held > 1.5 * 25
+
+
+def test_settling_that_never_happens_raises_naming_command_and_tolerance():
+    with pytest.raises(SettlingError, match=r"\+1\.0000 bar never settled.*tolerance 0 rad"):
+        hold_until_settled(FirstOrderPlant(), 1.0, SettleCriterion(tolerance=0.0, max_hold=50))
+    drifting = FirstOrderPlant(noise=0.0, drift=0.05)  # creeps 0.05 rad/s forever
+    with pytest.raises(SettlingError, match="never settled"):
+        hold_until_settled(drifting, 0.0, SettleCriterion(tolerance=1e-3, max_hold=200))
+
+
+def test_noise_at_rest_waits_out_the_start_transient():
+    plant = FirstOrderPlant(tau=0.5, noise=2e-3, seed=1)
+    plant.x = 0.3  # starts away from rest, as the twin sags from straight under gravity
+    assert noise_at_rest(plant, samples=50) == pytest.approx(2e-3, rel=0.25)
+
+
+def test_sweep_config_grid_and_validation():
+    grid = SweepConfig().commands()
+    assert grid.size == 801 and grid[0] == -2.0 and grid[-1] == pytest.approx(2.0)
+    assert np.allclose(np.diff(grid), 0.005)
+    with pytest.raises(ValueError, match="step"):
+        SweepConfig(step=0.0)
+    with pytest.raises(ValueError, match="tolerance"):
+        SweepConfig(tolerance=-1.0)
+    with pytest.raises(ValueError, match="pulse_duration"):
+        DecayConfig(pulse_duration=-0.1)
+
+
+# ---------------------------------------------------------------------------------------------
+# On the twin, as a black box
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def params():
+    return load_params()
+
+
+@pytest.fixture(scope="module")
+def no_hysteresis(params):
+    from twin.twin import Twin
+
+    p = params.replace(hysteresis={"type": "none"})
+    return identify(p, seed=0, sweep=QUICK), Twin(p).reduction
+
+
+@pytest.fixture(scope="module")
+def with_hysteresis(params):
+    from twin.twin import Twin
+
+    return identify(params, seed=0, sweep=QUICK), Twin(params).reduction
+
+
+def _r_error(idn, red):
+    x1 = np.linspace(*idn.restorative.x1_range, 101)
+    span = np.ptp(idn.sweep.tau)
+    err = np.asarray(idn.plant.R(x1)) - np.asarray(red.R(x1))
+    return float(np.sqrt(np.mean(err**2)) / span)
+
+
+def test_damping_is_recovered_without_hysteresis(no_hysteresis):
+    idn, red = no_hysteresis
+    assert idn.damping.fit.r2 > 0.98
+    assert idn.damping.sample_rate >= 250.0  # a high-speed record resolves the ~10 Hz mode
+    assert idn.plant.D == pytest.approx(red.D, rel=0.05)
+
+
+def test_restorative_map_is_recovered_without_hysteresis(no_hysteresis):
+    idn, red = no_hysteresis
+    assert _r_error(idn, red) < 0.02
+    # The sweep spans both signs of x1, so both polynomials of eq. 2 are identified.
+    lo, hi = idn.restorative.x1_range
+    assert lo < -0.5 and hi > 0.5
+
+
+def test_cc_inertia_agrees_with_the_twins_projected_inertia(no_hysteresis):
+    idn, red = no_hysteresis
+    x1 = np.linspace(*idn.restorative.x1_range, 41)
+    assert np.allclose(idn.plant.M(x1), red.M(x1), rtol=0.10)
+
+
+def test_hysteresis_opens_the_loop_into_two_branches(no_hysteresis, with_hysteresis):
+    closed, _ = no_hysteresis
+    loop = with_hysteresis[0].sweep
+    inner = np.abs(loop.command) < 1.5  # away from the shared turning points
+    gap = loop.branch_gap[inner]
+    # The descending branch lies above the ascending one, far beyond the settling resolution.
+    assert np.all(gap > 5 * loop.tolerance)
+    assert np.mean(np.abs(closed.sweep.branch_gap[inner])) < 0.05 * np.mean(gap)
+
+
+def test_identified_model_stays_close_with_hysteresis(with_hysteresis):
+    idn, red = with_hysteresis
+    # The mean of the branches is not exactly R when the loop is asymmetric; still close.
+    assert _r_error(idn, red) < 0.05
+    assert 0.5 * red.D < idn.plant.D < 1.5 * red.D
+
+
+def test_nominal_inertia_is_the_uniform_rod(params):
+    inertia = nominal_inertia(params)
+    mu, length = params.mass_per_length, params.geometry.length
+    rotary = params.material.density * params.second_moment
+    assert float(inertia.M(0.0)) == pytest.approx(mu * length**3 / 20 + rotary * length / 3)
+
+
+# ---------------------------------------------------------------------------------------------
+# srm identify
+# ---------------------------------------------------------------------------------------------
+
+
+def test_srm_identify_quick_writes_json_and_figure(tmp_path):
+    from experiments.cli import main
+
+    assert main(["identify", "--out", str(tmp_path), "--quick", "--no-progress"]) == 0
+    data = json.loads((tmp_path / "identification.json").read_text())
+    assert (tmp_path / "fig2_hysteresis_loop.png").stat().st_size > 10_000
+    assert len(data["restorative"]["a"]) == 5 and len(data["restorative"]["b"]) == 5
+    assert set(data["r2"]) == {"restorative", "damping"}
+    assert {"window", "r2", "sigma"} <= set(data["damping_fit"])
+    assert {"D", "x1", "R", "M"} <= set(data["truth"])
+    loop = data["loop"]
+    assert len(loop["x1_ascending"]) == len(loop["x1_descending"]) == len(loop["tau"])
+    plant = PlantModel.load(tmp_path / "identification.json")
+    assert plant.D == data["damping"]
+    assert plant.restorative.c == data["restorative"]["c"]
+
+
+def _result_files(path: Path) -> list[str]:
+    return sorted(p.name for p in path.iterdir()) if path.exists() else []
+
+
+def test_a_sweep_that_never_settles_writes_nothing(tmp_path, params):
+    from experiments.identify import run_identification
+
+    never = SweepConfig(step=1.0, tolerance=0.0, max_hold=1.0)
+    with pytest.raises(SettlingError, match="never settled"):
+        run_identification(params, tmp_path / "out", sweep=never, progress=False)
+    assert _result_files(tmp_path / "out") == []
+
+
+def test_a_decay_record_too_short_writes_nothing(tmp_path, params):
+    from experiments.identify import run_identification
+
+    p = params.replace(hysteresis={"type": "none"})
+    with pytest.raises(IdentificationError, match="too short"):
+        run_identification(
+            p,
+            tmp_path,
+            sweep=SweepConfig(step=0.25),
+            decay=DecayConfig(record_time=0.1),
+            progress=False,
+        )
+    assert _result_files(tmp_path) == []
+
+
+def test_srm_identify_reports_a_bad_parameter_file(tmp_path, capsys):
+    from experiments.cli import main
+
+    code = main(["identify", "--out", str(tmp_path / "o"), "--params", str(tmp_path / "x.toml")])
+    assert code == 2
+    assert "not found" in capsys.readouterr().err
+    assert _result_files(tmp_path / "o") == []
