@@ -1,0 +1,118 @@
+"""``srm reproduce``: the main job. Identify, generate data, train, then every tracking experiment.
+
+A stage is reused when DIR already holds its outputs from the same inputs (the parameters'
+digest, the profile, the seed, and the upstream stage's inputs), as recorded in
+``DIR/manifest.json``; ``--force`` reruns everything.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+from control.plant_model import PlantModel
+from experiments.cli import add_common
+from experiments.io import atomic_write_json
+from twin.params import SRMParams, load_params
+
+MANIFEST = "manifest.json"
+STAGE_OUTPUTS = {
+    "identify": ("identification.json", "fig2_hysteresis_loop.png"),
+    "train": ("training.json", "estimators/low_omega.pt", "estimators/high_omega.pt"),
+}
+
+
+def stage_key(name: str, inputs: dict[str, Any]) -> str:
+    blob = json.dumps({"stage": name, **inputs}, sort_keys=True).encode()
+    return hashlib.sha256(blob).hexdigest()[:16]
+
+
+def load_manifest(out: Path) -> dict[str, Any]:
+    path = out / MANIFEST
+    if not path.exists():
+        return {}
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError:
+        return {}  # a broken manifest only means nothing is reused
+
+
+def reusable(out: Path, manifest: dict[str, Any], name: str, key: str) -> bool:
+    return manifest.get(name, {}).get("key") == key and all(
+        (out / f).exists() for f in STAGE_OUTPUTS[name]
+    )
+
+
+def run_reproduce(
+    params: SRMParams,
+    out: Path,
+    *,
+    quick: bool,
+    seed: int,
+    force: bool = False,
+    control_rate: float | None = None,
+) -> dict[str, Any]:
+    from experiments.identify import run_identification
+    from experiments.track import run_tracking
+    from experiments.train import run_training
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    manifest = {} if force else load_manifest(out)
+    base = {"params": params.digest(), "quick": quick, "seed": seed}
+    timings: dict[str, float] = {}
+
+    key = stage_key("identify", base)
+    t0 = time.perf_counter()
+    if reusable(out, manifest, "identify", key):
+        print(f"identify: reusing {out / 'identification.json'}")
+        plant = PlantModel.load(out / "identification.json")
+    else:
+        plant = run_identification(params, out, quick=quick, seed=seed)
+        manifest["identify"] = {"key": key}
+        atomic_write_json(out / MANIFEST, manifest)
+    timings["identify_s"] = time.perf_counter() - t0
+
+    key = stage_key("train", {**base, "upstream": manifest["identify"]["key"]})
+    t0 = time.perf_counter()
+    if reusable(out, manifest, "train", key):
+        print(f"train: reusing {out / 'estimators'}")
+    else:
+        run_training(params, out, plant=plant, quick=quick, seed=seed)
+        manifest["train"] = {"key": key}
+        atomic_write_json(out / MANIFEST, manifest)
+    timings["train_s"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    results = run_tracking(
+        params, out, plant=plant, quick=quick, seed=seed, control_rate=control_rate
+    )
+    timings["track_s"] = time.perf_counter() - t0
+    manifest["timings"] = timings
+    atomic_write_json(out / MANIFEST, manifest)
+    return results
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    add_common(parser)
+    parser.add_argument("--force", action="store_true", help="rerun every stage")
+    parser.add_argument("--rate", type=float, default=None, help="control rate, Hz")
+
+
+def run(args: argparse.Namespace) -> int:
+    t0 = time.perf_counter()
+    params = load_params(args.params)
+    run_reproduce(
+        params,
+        Path(args.out),
+        quick=args.quick,
+        seed=args.seed,
+        force=args.force,
+        control_rate=args.rate,
+    )
+    print(f"srm reproduce: done in {time.perf_counter() - t0:.0f} s; see {args.out}/results.md")
+    return 0

@@ -1,0 +1,311 @@
+"""``srm track``: the paper's tracking experiments (Section V, Tables II and III, Figs. 3-7).
+
+Every scheme runs on the same combined reference (a step segment, then a sine segment) against a
+fresh twin with the same seed; the controllers see only the sensor's x1, x2 and the identified
+plant model. RMSE is taken on the twin's true tip angle (the paper could only use its sensor's).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from control.baseline import BaselineGains
+from control.closed_loop import ClosedLoopResult, TwinPlant, make_controller, run_closed_loop
+from control.estimators import Estimator, LearnedEstimator
+from control.plant_model import PlantModel
+from control.references import CombinedConfig, Reference, combined_reference
+from experiments.cli import add_common
+from experiments.io import atomic_write_json, atomic_write_text
+from twin.params import SRMParams, load_params
+from twin.twin import Twin
+
+# The paper's Tables II and III (RMSE of x1 - r1, rad) and its headline reductions.
+PAPER = {
+    "ki_4": {
+        "baseline": {"step": 1.500e-1, "sine": 6.33e-2, "all": 1.148e-1},
+        "low_omega": {"step": 1.498e-1, "sine": 5.40e-2, "all": 1.133e-1},
+        "high_omega": {"step": 1.794e-1, "sine": 3.91e-2, "all": 1.310e-1},
+        "multi_modal": {"step": 1.509e-1, "sine": 3.41e-2, "all": 1.094e-1},
+    },
+    "ki_10": {
+        "baseline": {"step": 1.658e-1, "sine": 5.76e-2, "all": 1.239e-1},
+        "low_omega": {"step": 1.486e-1, "sine": 4.56e-2, "all": 1.099e-1},
+        "high_omega": {"step": 2.054e-1, "sine": 1.365e-1, "all": 1.704e-1},
+    },
+    "reductions": {
+        "multi_modal_vs_baseline_sine_ki_4": 0.461,
+        "multi_modal_vs_baseline_sine_ki_10": 0.408,
+    },
+}
+RUNS = (
+    ("ki_4", 4.0, ("baseline", "low_omega", "high_omega", "multi_modal")),
+    ("ki_10", 10.0, ("baseline", "low_omega", "high_omega")),
+)
+SEGMENTS = ("step", "sine", "all")
+STEP_CLOSE = 0.10  # a "comparable" step RMSE: within 10% of the baseline's (paper: 0.6% apart)
+
+
+@dataclass(frozen=True)
+class TrackConfig:
+    """What the experiments run on; recorded in results.json."""
+
+    control_rate: float  # Hz, the sensor and control rate of the loop
+    quick: bool
+    seed: int
+
+    def reference(self) -> Reference:
+        if self.quick:
+            cfg = CombinedConfig(
+                step_levels=(0.4, -0.3, 0.0),
+                dwell=6.0,
+                sine_frequencies=(1.0 / 6.0,),
+                sine_periods=3,
+            )
+        else:
+            cfg = CombinedConfig()
+        return combined_reference(cfg, rate=self.control_rate)
+
+
+def load_estimators(out_dir: Path) -> dict[str, Estimator]:
+    est_dir = Path(out_dir) / "estimators"
+    out = {}
+    for band in ("low_omega", "high_omega"):
+        path = est_dir / f"{band}.pt"
+        if not path.exists():
+            raise FileNotFoundError(f"{path} is missing: run `srm train --out {out_dir}` first")
+        out[band] = LearnedEstimator.from_checkpoint(path, name=band)
+    return out
+
+
+def run_scheme(
+    params: SRMParams,
+    plant_model: PlantModel,
+    scheme: str,
+    k_i: float,
+    reference: Reference,
+    estimators: dict[str, Estimator],
+    *,
+    seed: int,
+) -> ClosedLoopResult:
+    twin = Twin(params, seed=seed)
+    plant = TwinPlant(twin)
+    controller = make_controller(
+        scheme,
+        plant_model,
+        gains=BaselineGains(k_I=k_i),
+        rate=reference.rate,
+        estimators=estimators,
+        reference=reference,
+    )
+    return run_closed_loop(plant, controller, reference)
+
+
+def rmse_row(result: ClosedLoopResult) -> dict[str, float]:
+    if result.diverged:
+        return {seg: math.inf for seg in SEGMENTS}
+    return {seg: result.rmse(None if seg == "all" else seg) for seg in SEGMENTS}
+
+
+def findings(tables: dict[str, dict[str, dict[str, float]]]) -> list[dict[str, Any]]:
+    """The paper's findings, each with whether the twin reproduces it."""
+    t4, t10 = tables["ki_4"], tables["ki_10"]
+    mm = t4["multi_modal"]
+    out = [
+        {
+            "finding": "multi-modal (k_I = 4) cuts the sine RMSE below the baseline's, at k_I = 4",
+            "reproduced": mm["sine"] < t4["baseline"]["sine"],
+        },
+        {
+            "finding": "multi-modal (k_I = 4) cuts the sine RMSE below the baseline's, at k_I = 10",
+            "reproduced": mm["sine"] < t10["baseline"]["sine"],
+        },
+        {
+            "finding": f"multi-modal keeps the step RMSE within {STEP_CLOSE:.0%} of the baseline's "
+            "(k_I = 4)",
+            "reproduced": mm["step"] <= (1 + STEP_CLOSE) * t4["baseline"]["step"],
+        },
+        {
+            "finding": "the high-omega scheme degrades step tracking against the baseline "
+            "(k_I = 4 and 10)",
+            "reproduced": t4["high_omega"]["step"] > t4["baseline"]["step"]
+            and t10["high_omega"]["step"] > t10["baseline"]["step"],
+        },
+        {
+            "finding": "the low-omega scheme beats the baseline on both segments (k_I = 4)",
+            "reproduced": t4["low_omega"]["step"] < t4["baseline"]["step"]
+            and t4["low_omega"]["sine"] < t4["baseline"]["sine"],
+        },
+    ]
+    return out
+
+
+def reduction(new: float, base: float) -> float:
+    return 1.0 - new / base if math.isfinite(new) and math.isfinite(base) else math.nan
+
+
+def results_markdown(results: dict[str, Any]) -> str:
+    lines = ["# Tracking RMSE (rad) on the twin, beside the paper", ""]
+    for key, ki, schemes in RUNS:
+        lines += [
+            f"## k_I = {ki:g} (paper Table {'II' if key == 'ki_4' else 'III'})",
+            "",
+            "| segment | " + " | ".join(f"{s} (twin / paper)" for s in schemes) + " |",
+            "| --- |" + " --- |" * len(schemes),
+        ]
+        for seg in SEGMENTS:
+            cells = [
+                f"{results['tables'][key][s][seg]:.3e} / {PAPER[key][s][seg]:.3e}" for s in schemes
+            ]
+            lines.append(f"| {seg} | " + " | ".join(cells) + " |")
+        lines.append("")
+    red = results["reductions"]
+    lines += [
+        "## Multi-modal sine RMSE reduction against the baseline",
+        "",
+        "| against | twin | paper |",
+        "| --- | --- | --- |",
+    ]
+    for k in ("ki_4", "ki_10"):
+        name = f"multi_modal_vs_baseline_sine_{k}"
+        lines.append(
+            f"| baseline {k.replace('ki_', 'k_I = ')} | {red[name]:.1%} | "
+            f"{PAPER['reductions'][name]:.1%} |"
+        )
+    lines += ["", "## The paper's findings on the twin", ""]
+    for f in results["findings"]:
+        lines.append(
+            f"- [{'x' if f['reproduced'] else ' '}] {f['finding']}: "
+            f"{'reproduced' if f['reproduced'] else 'NOT reproduced'}"
+        )
+    est = results["estimators"]
+    lines += [
+        "",
+        "## Estimators on the test trajectory (NRMSE of hat z against the twin's true z)",
+        "",
+    ]
+    for band, row in est.items():
+        lines.append(f"- {band}: {row['nrmse_vs_true_z']:.3f}")
+    cfg = results["config"]
+    lines += [
+        "",
+        f"Control rate {cfg['control_rate']:g} Hz, seed {cfg['seed']}, "
+        f"{'quick' if cfg['quick'] else 'default'} profile, wall time {cfg['wall_s']:.0f} s.",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def nrmse(pred: np.ndarray, ref: np.ndarray) -> float:
+    """RMSE over the reference's RMS deviation from its mean (the best constant predictor = 1)."""
+    scale = np.std(ref)
+    return float(np.sqrt(np.mean((pred - ref) ** 2)) / scale) if scale > 0 else math.nan
+
+
+def run_tracking(
+    params: SRMParams,
+    out_dir: Path,
+    *,
+    plant: PlantModel,
+    quick: bool,
+    seed: int,
+    control_rate: float | None = None,
+    record: bool = True,
+) -> dict[str, Any]:
+    """Run every scheme, write results.json, results.md, the figures and the recording."""
+    from tqdm import tqdm
+
+    from experiments import figures
+
+    t0 = time.perf_counter()
+    out_dir = Path(out_dir)
+    rate = params.sensor.rate if control_rate is None else float(control_rate)
+    if rate != params.sensor.rate:
+        params = params.replace(sensor={"rate": rate})
+    cfg = TrackConfig(control_rate=rate, quick=quick, seed=seed)
+    reference = cfg.reference()
+    estimators = load_estimators(out_dir)
+    runs: dict[str, dict[str, ClosedLoopResult]] = {}
+    jobs = [(key, ki, s) for key, ki, schemes in RUNS for s in schemes]
+    for key, ki, scheme in tqdm(jobs, desc="track", unit="run"):
+        runs.setdefault(key, {})[scheme] = run_scheme(
+            params, plant, scheme, ki, reference, estimators, seed=seed
+        )
+    tables = {key: {s: rmse_row(r) for s, r in by.items()} for key, by in runs.items()}
+    red = {
+        f"multi_modal_vs_baseline_sine_{k}": reduction(
+            tables["ki_4"]["multi_modal"]["sine"], tables[k]["baseline"]["sine"]
+        )
+        for k in ("ki_4", "ki_10")
+    }
+    est_rows = {
+        band: {"nrmse_vs_true_z": nrmse(runs["ki_4"][band].z_hat, runs["ki_4"][band].z_true)}
+        for band in ("low_omega", "high_omega")
+    }
+    results = {
+        "tables": tables,
+        "estimators": est_rows,
+        "reductions": red,
+        "findings": findings(tables),
+        "diverged": [f"{k}/{s}" for k, by in runs.items() for s, r in by.items() if r.diverged],
+        "paper": PAPER,
+        "config": {
+            "control_rate": rate,
+            "quick": quick,
+            "seed": seed,
+            "params_digest": params.digest(),
+            "reference_samples": reference.n,
+            "segments": {s.name: [s.start, s.stop] for s in reference.segments},
+            "wall_s": 0.0,
+        },
+    }
+    figures.tracking_figures(out_dir, runs, reference)
+    if record:
+        from experiments.record import record_run
+
+        record_run(
+            out_dir / "recording.rrd",
+            result=runs["ki_4"]["multi_modal"],
+            params=params,
+            seed=seed,
+            reference=reference,
+        )
+    results["config"]["wall_s"] = time.perf_counter() - t0
+    atomic_write_json(out_dir / "results.json", _finite(results))
+    md = results_markdown(results)
+    atomic_write_text(out_dir / "results.md", md)
+    print(md)
+    return results
+
+
+def _finite(obj: Any) -> Any:
+    """JSON has no infinity: a diverged run's RMSE is written as null."""
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_finite(v) for v in obj]
+    return obj
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    add_common(parser)
+    parser.add_argument("--rate", type=float, default=None, help="control rate, Hz")
+
+
+def run(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    ident = out / "identification.json"
+    if not ident.exists():
+        raise FileNotFoundError(f"{ident} is missing: run `srm identify --out {out}` first")
+    plant = PlantModel.load(ident)
+    params = load_params(args.params)
+    run_tracking(params, out, plant=plant, quick=args.quick, seed=args.seed, control_rate=args.rate)
+    print(f"wrote {out / 'results.json'} and {out / 'results.md'}")
+    return 0
