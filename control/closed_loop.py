@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
+import scipy.linalg
 
 from control.baseline import BaselineController, BaselineGains, DynamicsModel, ModelTables
 from control.estimators import Estimator, OracleEstimator, ZeroEstimator
@@ -399,4 +400,197 @@ def run_closed_loop(
         mode=mode[cut],
         diverged=diverged,
         segments=reference.segments,
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# Are the paper's gains stable at the sensor rate? (issue 5, item 5)
+
+
+@dataclass(frozen=True)
+class StabilityCheck:
+    """A set-point hold on the twin under the baseline law: does the error contract or grow?"""
+
+    rate: float  # Hz, control = sensor rate
+    k_I: float
+    scheme: str  # "baseline" (hat z = 0) or "oracle" (hat z = true z: perfect knowledge)
+    stable: bool
+    early_max_error: float  # rad, max |e1| over the second quarter of the hold
+    late_max_error: float  # rad, max |e1| over the last quarter
+    saturated_fraction: float
+    diverged: bool
+
+
+def setpoint_stability_on_twin(
+    rate: float,
+    *,
+    params: object | None = None,
+    k_I: float = 4.0,
+    level: float = 0.3,
+    hold: float = 20.0,
+    oracle: bool = False,
+    seed: int = 0,
+    contraction: float = 0.8,
+    floor: float = 2.0e-3,
+) -> StabilityCheck:
+    """Paper gains (Section V) holding a set point on a noise-free twin sensed at ``rate`` Hz.
+
+    The twin is built with ``params.replace(sensor={"rate": rate, "angle_noise": 0})`` (noise off
+    so that only the loop's own dynamics show); the controller uses the twin's true CC reduction
+    as its model (perfect identification: the stability of the gains, not of a model error) and
+    hat z = 0 (baseline) or the true z (``oracle``, test/diagnostic only). Stable: the run
+    finishes and max |e1| over the last quarter is below ``contraction`` x that over the second
+    quarter, or below ``floor`` rad (converged).
+    """
+    from twin.params import load_params
+    from twin.twin import SimulationDiverged, Twin
+
+    base = params if params is not None else load_params()
+    p = base.replace(sensor={"rate": float(rate), "angle_noise": 0.0})  # type: ignore[attr-defined]
+    twin = Twin(p, seed=seed)
+    plant = TwinPlant(twin)
+    ref = _step_hold(level, hold, rate)
+    est: Estimator = oracle_for(plant) if oracle else ZeroEstimator()
+    ctl = TrackingController(
+        BaselineController(twin.reduction, BaselineGains(k_I=k_I), rate=rate), est
+    )
+    try:
+        res = run_closed_loop(plant, ctl, ref)
+        diverged = res.diverged
+    except SimulationDiverged:
+        diverged, res = True, None
+    name = "oracle" if oracle else "baseline"
+    if diverged or res is None:
+        return StabilityCheck(float(rate), k_I, name, False, math.inf, math.inf, 1.0, True)
+    e = np.abs(res.error)
+    q = e.size // 4
+    early, late = float(e[q : 2 * q].max()), float(e[3 * q :].max())
+    stable = late < contraction * early or late < floor
+    return StabilityCheck(
+        float(rate), k_I, name, bool(stable), early, late, res.saturated_fraction, False
+    )
+
+
+def _step_hold(level: float, hold: float, rate: float) -> Reference:
+    from control.references import step_reference
+
+    return step_reference([level], dwell=hold, rate=rate)
+
+
+def lowest_stable_rate(
+    rates: tuple[float, ...] = (10.0, 12.5, 20.0, 25.0, 40.0, 50.0, 100.0, 200.0, 500.0, 1000.0),
+    **kwargs: object,
+) -> tuple[float | None, tuple[StabilityCheck, ...]]:
+    """The lowest of ``rates`` (Hz, each with 1/(rate x timestep) whole) at which the paper's gains
+    hold a set point stably on the twin, for k_I = 4 and 10, baseline and oracle alike; and all
+    the checks made."""
+    checks = []
+    found = None
+    for rate in sorted(rates):
+        here = [
+            setpoint_stability_on_twin(rate, k_I=k_i, oracle=o, **kwargs)  # type: ignore[arg-type]
+            for k_i in (4.0, 10.0)
+            for o in (False, True)
+        ]
+        checks.extend(here)
+        if found is None and all(c.stable for c in here):
+            found = rate
+    return found, tuple(checks)
+
+
+def linearised_loop_spectral_radius(
+    rate: float,
+    *,
+    inertia: float,
+    stiffness: float,
+    damping: float,
+    regulator_lag: float = 0.0,
+    velocity_cutoff: float | None = None,
+    gains: BaselineGains | None = None,
+    model_stiffness: float | None = None,
+    model_inertia: float | None = None,
+) -> float:
+    """Largest |eigenvalue| of the sampled loop: 1-DoF M x'' + D x' + K x = tau_act, a first-order
+    regulator lag tau_act' = (tau - tau_act) / lag, ZOH at ``rate``, x2 by the twin's causal dirty
+    derivative (corner ``velocity_cutoff`` Hz; None: the exact rate), and eq. 6-7 with the paper's
+    s = e2 + lambda e1 (kappa left out: it is bounded by rho2). < 1: locally stable.
+
+    hat M, hat K default to the plant's (perfect knowledge); hysteresis is left out (linear).
+    """
+    g = gains if gains is not None else BaselineGains()
+    m, k, d = float(inertia), float(stiffness), float(damping)
+    km = k if model_stiffness is None else float(model_stiffness)
+    mm = m if model_inertia is None else float(model_inertia)
+    dt = 1.0 / float(rate)
+    if regulator_lag > 0:
+        ac = np.array([[0, 1, 0], [-k / m, -d / m, 1 / m], [0, 0, -1 / regulator_lag]])
+        bc = np.array([[0.0], [0.0], [1 / regulator_lag]])
+    else:
+        ac = np.array([[0, 1], [-k / m, -d / m]])
+        bc = np.array([[0.0], [1 / m]])
+    n = ac.shape[0]
+    big = scipy.linalg.expm(np.block([[ac, bc], [np.zeros((1, n + 1))]]) * dt)
+    ad, bd = big[:n, :n], big[:n, n:]
+    # state: [plant (n), x1 at k-1, x2 estimate at k-1, xi]
+    size = n + 3
+    x1row = np.zeros(size)
+    x1row[0] = 1.0
+    if velocity_cutoff is None:
+        vrow = np.zeros(size)
+        vrow[1] = 1.0
+    else:
+        alpha = math.exp(-2.0 * math.pi * float(velocity_cutoff) * dt)
+        vrow = np.zeros(size)
+        vrow[0], vrow[n], vrow[n + 1] = (1 - alpha) / dt, -(1 - alpha) / dt, alpha
+    xirow = np.zeros(size)
+    xirow[n + 2] = 1.0
+    w1, w2 = g.s_weights
+    urow = mm * (-g.k_P * x1row - g.k_D * vrow - xirow) + d * vrow + km * x1row
+    a = np.zeros((size, size))
+    a[:n] = bd @ urow[None, :]
+    a[:n, :n] += ad
+    a[n] = x1row
+    a[n + 1] = vrow
+    a[n + 2] = xirow + dt * g.k_I * (w1 * x1row + w2 * vrow)
+    return float(np.abs(np.linalg.eigvals(a)).max())
+
+
+@dataclass(frozen=True)
+class RateFinding:
+    """The measured answer to "are the paper's gains stable on the twin at 25 Hz?"."""
+
+    stable_at_sensor_rate: bool
+    sensor_rate: float  # Hz
+    lowest_stable_rate_tested: float  # Hz
+    rates_tested: tuple[float, ...]  # Hz
+    recommended_control_rate: float  # Hz, the experiments' default
+    spectral_radius_25hz: float  # of the linearised loop with the default parameters
+    note: str
+
+
+def paper_gains_rate_finding() -> RateFinding:
+    """The finding for models/srm.toml (measured with ``lowest_stable_rate`` on the twin).
+
+    With k_P = 1e3, k_D = 1, rho1 = 1e3, rho2 = 1, s = e2 + 100 e1 and k_I = 4 or 10, a 0.3 rad set
+    point held for 20 s on the noise-free twin contracts at every tested rate (10, 12.5, 20, 25,
+    50 Hz), baseline and oracle alike (at 25 Hz, k_I = 4: max |e1| 0.101 rad over 5-10 s ->
+    0.015 rad over 15-20 s with hat z = 0, -> 8e-5 rad with the oracle), and the combined
+    reference runs bounded without saturating (also with a 1-5 ms regulator lag instead of 50).
+
+    The gains are not aggressive for this plant because its own stiffness dominates: K/M = 7e3
+    1/s^2 > k_P = 1e3, so the feedback moment M k_P |e1| is small beside the cancelled R(x1), and
+    the 50 ms regulator lag acting on that cancellation adds an effective damping lag K/M = 350
+    1/s >> k_D = 1. The linearised sampled loop has spectral radius 0.979 at 25 Hz (0.983 with no
+    regulator lag), set by the slow integral pole near -0.5 rad/s; it loses stability only for
+    model errors (hat K > 1.5 K, or hat M > about 20 M). The experiments therefore keep the
+    sensor rate, 25 Hz, as the control rate.
+    """
+    return RateFinding(
+        stable_at_sensor_rate=True,
+        sensor_rate=25.0,
+        lowest_stable_rate_tested=10.0,
+        rates_tested=(10.0, 12.5, 20.0, 25.0, 50.0),
+        recommended_control_rate=25.0,
+        spectral_radius_25hz=0.979,
+        note="paper gains stable on the twin at the 25 Hz sensor rate; no higher rate needed",
     )
