@@ -240,3 +240,77 @@ def test_bad_input_is_refused_by_name(run, tmp_path, override, message):
     with pytest.raises(ValueError, match=message):
         write_recording(tmp_path / "r.rrd", **_kwargs(run, **override))
     assert list(tmp_path.iterdir()) == []
+
+
+# --- srm record and record_run on the twin under closed-loop control ---------------------------
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    """``srm record --quick`` into a fresh DIR (identifies the plant first: about 5 s)."""
+    from experiments.cli import main
+
+    out = tmp_path_factory.mktemp("record")
+    assert main(["record", "--out", str(out), "--quick", "--seed", "3"]) == 0
+    return out
+
+
+def test_srm_record_writes_a_recording_of_the_whole_reference(recorded):
+    from experiments.record import record_reference
+
+    n = record_reference(quick=True).n
+    path = recorded / "recording.rrd"
+    temporal, static = _rows(path)
+    for entity in ("/world/links/link_1", "/world/tip", "/plots/tracking/x1", "/plots/mode"):
+        assert temporal[entity] == n, entity
+    assert temporal["/plots/hysteresis/z_hat/baseline"] == n
+    assert temporal["/states/mode"] == 1  # the baseline has one mode throughout
+    assert static["/spectrogram/power"] == 1
+    assert (recorded / "identification.json").exists()
+    assert sorted(p.name for p in recorded.iterdir() if p.name.startswith(".")) == []
+
+
+def test_srm_record_refuses_a_scheme_without_its_estimators(tmp_path, capsys):
+    from experiments.cli import main
+
+    assert main(["record", "--out", str(tmp_path), "--quick", "--scheme", "multi_modal"]) == 2
+    assert "estimators/low_omega.pt" in capsys.readouterr().err
+    assert not (tmp_path / "recording.rrd").exists()
+
+
+def test_record_run_of_a_multi_modal_loop_shows_the_classifier_switch(recorded, tmp_path):
+    from control.classifier import WINDOW
+    from control.closed_loop import make_controller, run_closed_loop
+    from control.estimators import ZeroEstimator
+    from control.plant_model import PlantModel
+    from experiments.record import RecordingPlant, record_reference, record_run
+
+    twin = Twin(seed=3)
+    plant = RecordingPlant(twin)
+    ref = record_reference(quick=True)
+    est = {"low_omega": ZeroEstimator(), "high_omega": ZeroEstimator()}
+    controller = make_controller(
+        "multi_modal",
+        PlantModel.load(recorded / "identification.json"),
+        estimators=est,
+        reference=ref,
+    )
+    result = run_closed_loop(plant, controller, ref)
+    history = plant.history()
+    # The plant's truth log is the loop's own truth, sample for sample.
+    assert np.array_equal(history.x1_true, result.x1_true)
+    assert np.array_equal(history.z_true, result.z_true)
+    path = record_run(
+        tmp_path / "r.rrd",
+        model=twin.model,
+        result=result,
+        history=history,
+        gamma=plant.gamma,
+        reference=ref,
+    )
+    k, states = _column(path, "/states/mode", "StateChange:state")
+    assert states[0] == "low_omega" and states[-1] == "high_omega"
+    boundary = ref.segment("sine").start
+    switch = k[states.index("high_omega")]
+    assert abs(switch - boundary) <= WINDOW // 2  # within the classifier's half window
+    _, command = _column(path, "/plots/pressures/command", "Scalars:scalars")
+    assert np.allclose(command, result.tau_applied / plant.gamma)
+    assert np.max(np.abs(command)) <= twin.params.pneumatics.command_limit + 1e-12
