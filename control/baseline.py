@@ -200,15 +200,19 @@ class BaselineController:
         *,
         rate: float = 25.0,
         exact: bool = False,
+        tables: ModelTables | None = None,
     ) -> None:
-        """``exact`` evaluates the model's own methods each step (slow; the reference path)."""
+        """``exact``: evaluate the model's own methods each step (slow; the reference path).
+
+        ``tables``: ``ModelTables.from_model(model)`` made once and shared between controllers.
+        """
         self.gains = gains if gains is not None else BaselineGains()
         _check_positive("BaselineController", "rate", rate)
         self.rate = float(rate)
         self.dt = 1.0 / self.rate
         self.model = model
         self.exact = bool(exact)
-        self.tables = ModelTables.from_model(model)
+        self.tables = tables if tables is not None else ModelTables.from_model(model)
         g = self.gains
         self._w1, self._w2 = g.s_weights
         self._kp, self._kd = float(g.k_P), float(g.k_D)

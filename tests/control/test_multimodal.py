@@ -1,0 +1,143 @@
+"""Estimators and the multi-modal switch: bumpless, and free when the estimators are identical."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from control.classifier import HIGH_OMEGA, LOW_OMEGA, classify_modes
+from control.closed_loop import (
+    BoucWen,
+    OneDofPlant,
+    TrackingController,
+    make_controller,
+    run_closed_loop,
+)
+from control.estimators import LearnedEstimator, OracleEstimator, ZeroEstimator
+from control.multimodal import MultiModalEstimator
+from control.plant_model import PlantModel, RestorativeMap, RodInertia
+from control.references import combined_reference
+from learn.estimator import (
+    EstimatorConfig,
+    LSTMEstimator,
+    Normalisation,
+    StreamingEstimator,
+    save_checkpoint,
+)
+
+K = 0.0129  # N m/rad
+
+
+def rod_model() -> PlantModel:
+    return PlantModel(
+        inertia=RodInertia(mass_per_length=0.1716, length=0.06),
+        damping=1.9e-5,
+        restorative=RestorativeMap(
+            a=(K, 0.03 * K, 0.1 * K, 0, 0), b=(K, 0.05 * K, 0, 0, 0), c=1e-3
+        ),
+    )
+
+
+def random_lstm(
+    rng: np.random.Generator, features: tuple[str, ...] = ("x1", "x2")
+) -> LSTMEstimator:
+    """A Table I network with weights drawn from ``rng`` (an untrained but real LSTM)."""
+    norm = Normalisation(("x1", "x2", "tau"), (0.0, 0.0, 0.0), (0.5, 1.0, 0.01))
+    net = LSTMEstimator(EstimatorConfig(features=features), norm)
+    with torch.no_grad():
+        for p in net.parameters():
+            p.copy_(torch.from_numpy(rng.normal(scale=0.5, size=tuple(p.shape))))
+    return net
+
+
+def streaming(seed: int, features: tuple[str, ...] = ("x1", "x2")) -> LearnedEstimator:
+    return LearnedEstimator(StreamingEstimator(random_lstm(np.random.default_rng(seed), features)))
+
+
+def test_learned_estimator_passes_tau_only_when_it_is_a_feature() -> None:
+    with_tau, without = streaming(1, ("x1", "x2", "tau")), streaming(1)
+    assert with_tau.takes_tau and not without.takes_tau
+    a = [with_tau.step(0.1, 0.2, tau) for tau in (0.0, 0.01)]
+    assert a[0] != a[1]
+    b = [without.step(0.1, 0.2, tau) for tau in (0.0, 0.01)]
+    assert b[0] != b[1]  # state moves on
+    without.reset()
+    assert without.step(0.1, 0.2, 5.0) == b[0]  # reset restores the initial state; tau ignored
+
+
+def test_learned_estimator_from_checkpoint(tmp_path) -> None:
+    net = random_lstm(np.random.default_rng(3))
+    path = save_checkpoint(tmp_path / "low_omega.pt", net, band="low", train_config={}, metrics={})
+    est = LearnedEstimator.from_checkpoint(path)
+    ref = LearnedEstimator(StreamingEstimator(net))
+    assert est.name == "low_omega"
+    xs = np.random.default_rng(0).normal(size=(20, 2))
+    assert [est.step(a, b, 0.0) for a, b in xs] == [ref.step(a, b, 0.0) for a, b in xs]
+
+
+def test_learned_estimator_rejects_non_estimators() -> None:
+    with pytest.raises(TypeError, match="must have a callable"):
+        LearnedEstimator(object())  # no reset, no step
+
+
+def test_zero_and_oracle() -> None:
+    assert ZeroEstimator().step(1.0, 2.0, 3.0) == 0.0
+    z = iter([1e-4, 2e-4])
+    o = OracleEstimator(lambda: next(z))
+    assert [o.step(0, 0, 0), o.step(0, 0, 0)] == [1e-4, 2e-4]
+
+
+def test_all_estimators_step_every_sample_so_a_switch_is_bumpless() -> None:
+    low, high = streaming(10), streaming(11)
+    low_alone, high_alone = streaming(10), streaming(11)
+    rng = np.random.default_rng(2)
+    n = 200
+    modes = np.repeat([LOW_OMEGA, HIGH_OMEGA, LOW_OMEGA, HIGH_OMEGA], n // 4)
+    mm = MultiModalEstimator([low, high], modes)
+    for k, (x1, x2, tau) in enumerate(rng.normal(size=(n, 3)) * (0.5, 1.0, 0.01)):
+        z = mm.step(x1, x2, tau)
+        zl, zh = low_alone.step(x1, x2, tau), high_alone.step(x1, x2, tau)
+        assert mm.active == modes[k]
+        assert z == (zl if modes[k] == LOW_OMEGA else zh)  # the warmed-up state's output
+    with pytest.raises(IndexError, match="schedule"):
+        mm.step(0.0, 0.0, 0.0)
+    mm.reset()
+    assert mm.k == 0
+
+
+def test_multi_modal_with_identical_estimators_equals_single_modal() -> None:
+    """Switching costs nothing: the same closed-loop trajectory, sample for sample."""
+    model = rod_model()
+    ref = combined_reference(rate=25.0)
+    modes = classify_modes(ref.r1, rate=25.0)
+    assert 0 < modes.mean() < 1  # it really switches
+    runs = []
+    for estimator in (
+        streaming(5),
+        MultiModalEstimator([streaming(5), streaming(5)], modes),
+    ):
+        plant = OneDofPlant(
+            model,
+            hysteresis=BoucWen(k_z=0.3 * K),
+            substeps=10,
+            noise=1.7e-3,
+            rng=np.random.default_rng(0),
+            tau_limit=0.015,
+        )
+        ctl = make_controller("baseline", model)
+        runs.append(run_closed_loop(plant, TrackingController(ctl.baseline, estimator), ref))
+    single, multi = runs
+    assert np.array_equal(single.x1, multi.x1)
+    assert np.array_equal(single.tau, multi.tau)
+    assert np.array_equal(single.z_hat, multi.z_hat)
+    assert np.array_equal(multi.mode, modes)
+
+
+def test_bad_multimodal_inputs() -> None:
+    with pytest.raises(ValueError, match="at least one"):
+        MultiModalEstimator([], np.zeros(3, dtype=int))
+    with pytest.raises(ValueError, match="integer"):
+        MultiModalEstimator([ZeroEstimator()], np.zeros(3))
+    with pytest.raises(ValueError, match=r"modes must lie in \[0, 1\]"):
+        MultiModalEstimator([ZeroEstimator(), ZeroEstimator()], np.array([0, 2]))
