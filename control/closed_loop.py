@@ -11,6 +11,7 @@ clip to the actuator range; hold tau_k over [t_k, t_{k+1}].
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -594,3 +595,25 @@ def paper_gains_rate_finding() -> RateFinding:
         spectral_radius_25hz=0.979,
         note="paper gains stable on the twin at the 25 Hz sensor rate; no higher rate needed",
     )
+
+
+def time_controller_step(
+    controller: TrackingController, reference: Reference, *, repeats: int = 5
+) -> float:
+    """Wall time of one control step (us, best of ``repeats`` passes over ``reference``).
+
+    Fed the reference plus a 0.01 rad offset as the measurement, so every branch of the law runs;
+    for ``srm bench`` (measured, never asserted).
+    """
+    r1, r2, r3 = reference.r1.tolist(), reference.r2.tolist(), reference.r3.tolist()
+    x1 = [v + 0.01 for v in r1]
+    dt = 1.0 / reference.rate
+    best = math.inf
+    for _ in range(max(1, repeats)):
+        controller.reset()
+        step = controller.step
+        t0 = time.perf_counter()
+        for k in range(reference.n):
+            step(k * dt, x1[k], r2[k], r1[k], r2[k], r3[k], 1e-3)
+        best = min(best, (time.perf_counter() - t0) / reference.n)
+    return best * 1e6
