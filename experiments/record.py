@@ -215,6 +215,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--k-i", type=float, default=4.0, help="integral gain k_I of eq. 7a (paper: 4 or 10)"
     )
     parser.add_argument(
+        "--save",
+        default=None,
+        metavar="PATH",
+        help=f"where to write the .rrd (default DIR/{RRD_NAME}); headless, as rerun's --save",
+    )
+    parser.add_argument(
         "--spawn", action="store_true", help="also open the rerun viewer (where one exists)"
     )
 
@@ -240,7 +246,7 @@ def run(args: argparse.Namespace) -> int:
     )
     result = run_closed_loop(plant, controller, reference)
     path = record_run(
-        out_dir / RRD_NAME,
+        Path(args.save) if args.save else out_dir / RRD_NAME,
         model=twin.model,
         result=result,
         history=plant.history(),

@@ -23,7 +23,7 @@ Entity paths (all SI units; rad, N m, bar, Hz):
   changes (one row per switch, in a state-timeline view).
 - ``plots/cc_residual``: distance of the shape from constant curvature (rad).
 - ``spectrogram/power``: the reference's STFT power (static tensor, dB re its maximum, rows =
-  frequency from ``spectrogram_f_max`` down to 0 Hz, columns = time), and
+  frequency from 0 Hz up to ``spectrogram_f_max``, columns = time), and
   ``spectrogram/dominant_hz``: its dominant frequency per spectrogram column (Hz, paper Fig. 3).
 - ``info``: a markdown note (static) with the caller's metadata.
 """
@@ -209,11 +209,29 @@ def _spectrogram(spec: Any, *, f_max: float, max_columns: int) -> _Spectrogram:
 
 
 # --- the recording ------------------------------------------------------------------------------
-def blueprint(*, z_hat_names: Sequence[str] = (), spectrogram: bool = True) -> rrb.Blueprint:
-    """The viewer layout: 3D twin and spectrogram on the left, time histories on the right."""
+def blueprint(
+    *,
+    z_hat_names: Sequence[str] = (),
+    spectrogram: bool = True,
+    model: mujoco.MjModel | None = None,
+) -> rrb.Blueprint:
+    """The viewer layout: 3D twin and spectrogram on the left, time histories on the right.
+
+    With ``model``, the 3D camera looks at the model's centre from the side (-y), so the vertical
+    bending plane faces the viewer.
+    """
+    eye = None
+    if model is not None:
+        centre = np.asarray(model.stat.center, dtype=float)
+        extent = float(model.stat.extent)  # m
+        eye = rrb.EyeControls3D(
+            position=centre + extent * np.array([0.05, -0.65, 0.15]),
+            look_target=centre,
+            eye_up=[0.0, 0.0, 1.0],
+        )
     left: list[Any] = [
         rrb.Tabs(
-            rrb.Spatial3DView(origin=WORLD, name="twin (3D)"),
+            rrb.Spatial3DView(origin=WORLD, name="twin (3D)", eye_controls=eye),
             rrb.TextDocumentView(origin=INFO, name="info"),
         )
     ]
@@ -221,10 +239,10 @@ def blueprint(*, z_hat_names: Sequence[str] = (), spectrogram: bool = True) -> r
         left.append(
             rrb.TensorView(
                 origin=SPECTROGRAM,
-                name="reference spectrogram (dB; freq up, time right)",
+                name="reference spectrogram (dB re max; frequency up, time right)",
                 slice_selection=rrb.TensorSliceSelection(
                     width=rr.TensorDimensionSelection(1),
-                    height=rr.TensorDimensionSelection(0),
+                    height=rr.TensorDimensionSelection(0, invert=True),
                 ),
                 scalar_mapping=rrb.TensorScalarMapping(colormap="viridis"),
             )
@@ -244,6 +262,7 @@ def blueprint(*, z_hat_names: Sequence[str] = (), spectrogram: bool = True) -> r
     return rrb.Blueprint(
         rrb.Horizontal(rrb.Vertical(*left, row_shares=[3, 2][: len(left)]), rrb.Vertical(*right)),
         rrb.TimePanel(timeline=TIMELINE_TIME),
+        rrb.BlueprintPanel(state="collapsed"),
         rrb.SelectionPanel(state="collapsed"),
         collapse_panels=False,
     )
@@ -315,13 +334,20 @@ def _log_geom(rec: rr.RecordingStream, model: mujoco.MjModel, g: int, parent: st
             translations=[start],
             quaternions=[_xyzw(quat)],
             colors=[color],
+            fill_mode="solid",
         )
     elif kind == mujoco.mjtGeom.mjGEOM_BOX:
         shape = rr.Boxes3D(
-            half_sizes=[size], centers=[pos], quaternions=[_xyzw(quat)], colors=[color]
+            half_sizes=[size],
+            centers=[pos],
+            quaternions=[_xyzw(quat)],
+            colors=[color],
+            fill_mode="solid",
         )
     elif kind == mujoco.mjtGeom.mjGEOM_SPHERE:
-        shape = rr.Ellipsoids3D(half_sizes=[[size[0]] * 3], centers=[pos], colors=[color])
+        shape = rr.Ellipsoids3D(
+            half_sizes=[[size[0]] * 3], centers=[pos], colors=[color], fill_mode="solid"
+        )
     else:
         return  # other geom types have no visual role in the twin's model
     rec.log(entity, shape, static=True)
@@ -412,10 +438,8 @@ def _log_run(rec: rr.RecordingStream, model: mujoco.MjModel, run: _Run) -> None:
     _scalars(rec, CC_RESIDUAL, index, run.cc_residual, name="CC residual", color=(0, 0, 0))
     spec = run.spectrogram
     if spec is not None:
-        # Rows from the highest frequency down, so that frequency increases upwards on screen.
-        tensor = rr.Tensor(
-            spec.db[::-1], dim_names=["frequency", "time"], value_range=(DB_FLOOR, 0.0)
-        )
+        # Row i is freqs[i]; the blueprint inverts the height axis so that frequency goes up.
+        tensor = rr.Tensor(spec.db, dim_names=["frequency", "time"], value_range=(DB_FLOOR, 0.0))
         rec.log(SPECTROGRAM, tensor, static=True)
         rate = 1.0 / float(np.median(np.diff(t)))  # Hz: spectrogram times -> sample indices
         samples = np.rint((spec.times - t[0]) * rate).astype(np.int64)
@@ -442,7 +466,7 @@ def write_recording(
     command: np.ndarray | None = None,
     x1_true: np.ndarray | None = None,
     info: Mapping[str, Any] | None = None,
-    spectrogram_f_max: float = 1.0,
+    spectrogram_f_max: float = 0.5,
     spectrogram_max_columns: int = 1024,
 ) -> Path:
     """Write a rerun recording of one run (paper Figs. 3-6 plus the twin's truth), atomically.
@@ -489,7 +513,9 @@ def write_recording(
         ),
         info=_info_markdown(info, n, float(t[-1] - t[0])),
     )
-    bp = blueprint(z_hat_names=list(run.z_hat), spectrogram=run.spectrogram is not None)
+    bp = blueprint(
+        z_hat_names=list(run.z_hat), spectrogram=run.spectrogram is not None, model=model
+    )
     out = save_recording(path, lambda rec: _log_run(rec, model, run), default_blueprint=bp)
     if spawn:
         open_viewer(out)

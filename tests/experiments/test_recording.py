@@ -16,6 +16,7 @@ from twin.twin import Twin
 
 N_SAMPLES = 100  # 4 s of twin data at 25 Hz
 F_PEAKS = (0.05, 0.15)  # Hz, the synthetic spectrogram's peak in the first / second half
+F_MAX = 0.4  # Hz, the recording's crop of the spectrogram
 
 
 @pytest.fixture(scope="module")
@@ -62,7 +63,13 @@ def _kwargs(run, **over):
 @pytest.fixture(scope="module")
 def rrd(run, tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("rec") / "recording.rrd"
-    out = write_recording(path, **_kwargs(run), command=run["command"], x1_true=run["x1_true"])
+    out = write_recording(
+        path,
+        **_kwargs(run),
+        command=run["command"],
+        x1_true=run["x1_true"],
+        spectrogram_f_max=F_MAX,
+    )
     assert out == path
     return path
 
@@ -173,12 +180,14 @@ def test_tip_frame_turns_by_the_tip_angle_and_links_keep_their_length(run, rrd):
 def test_spectrogram_is_cropped_and_its_dominant_frequency_follows_the_peak(run, rrd):
     freqs = run["spectrogram"][0]
     tensor = _static(rrd, "/spectrogram/power", "Tensor:data")
-    assert tensor["shape"] == [int(np.sum(freqs <= 1.0)), N_SAMPLES]
+    kept = freqs[freqs <= F_MAX]
+    assert tensor["shape"] == [kept.size, N_SAMPLES]
     assert tensor["names"] == ["frequency", "time"]
     db = np.asarray(tensor["buffer"]).reshape(tensor["shape"])
     assert db.max() == pytest.approx(0.0) and db.min() >= -60.0
-    _, dominant = _column(rrd, "/spectrogram/dominant_hz", "Scalars:scalars")
     half = N_SAMPLES // 2
+    assert np.allclose(kept[np.argmax(db, axis=0)], np.repeat(F_PEAKS, half))  # row i = freqs[i]
+    _, dominant = _column(rrd, "/spectrogram/dominant_hz", "Scalars:scalars")
     assert np.allclose(dominant[:half], F_PEAKS[0]) and np.allclose(dominant[half:], F_PEAKS[1])
 
 
