@@ -1,0 +1,552 @@
+"""The native plugin srm.hysteresis against the Python element, in MuJoCo's own tools (issue 9).
+
+Each test builds its own small hinge chain (stiffness, damping, gravity, discrete integrator, 1 ms)
+and drives it with a slow sinusoidal joint torque through qfrc_applied. The tests that need the
+plugin skip, with the reason, where it cannot be built.
+"""
+
+from __future__ import annotations
+
+import copy
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import mujoco
+import mujoco.batch
+import mujoco.rollout
+import numpy as np
+import pytest
+
+from twin import plugin
+from twin.hysteresis import make_element
+from twin.native import build as native_build
+
+ROOT = Path(__file__).resolve().parents[2]
+H = 1e-3  # s, timestep
+LINK = 0.05  # m, link length
+MASS = 0.01  # kg per link
+STIFFNESS = 0.5  # N m/rad per joint
+DAMPING = 5e-4  # N m s/rad per joint
+FREQ = 0.5  # Hz, excitation
+AMPLITUDE = 0.06  # N m at the root joint
+STEPS_10S = 10_000  # 10 s at 1 ms
+FULL = mujoco.mjtState.mjSTATE_FULLPHYSICS
+APPLIED = mujoco.mjtState.mjSTATE_QFRC_APPLIED
+
+
+def chain_spec(
+    n: int = 5, *, integrator=mujoco.mjtIntegrator.mjINT_DISCRETE, gravity: bool = True
+) -> mujoco.MjSpec:
+    """A horizontal chain of n hinged cylinders bending in the x-z plane (under gravity)."""
+    spec = mujoco.MjSpec()
+    spec.option.timestep = H
+    spec.option.integrator = integrator
+    if not gravity:
+        spec.option.gravity = [0.0, 0.0, 0.0]
+    parent = spec.worldbody.add_body(name="base")
+    for i in range(n):
+        body = parent.add_body(name=f"link_{i}", pos=[LINK if i else 0.0, 0.0, 0.0])
+        body.add_joint(
+            name=f"hinge_{i}",
+            type=mujoco.mjtJoint.mjJNT_HINGE,
+            axis=[0.0, -1.0, 0.0],
+            stiffness=[STIFFNESS, 0.0, 0.0],
+            damping=[DAMPING, 0.0, 0.0],
+        )
+        body.add_geom(
+            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+            fromto=[0.0, 0.0, 0.0, LINK, 0.0, 0.0],
+            size=[0.008, 0.0, 0.0],
+            mass=MASS,
+        )
+        parent = body
+    return spec
+
+
+def joint_names(n: int = 5) -> list[str]:
+    return [f"hinge_{i}" for i in range(n)]
+
+
+def bouc_wen_rows(n: int = 5, *, exponent: float = 1.0, seed: int = 7) -> np.ndarray:
+    """Asymmetric Bouc-Wen rows (k_h q_y A n b0..b6), varied per joint."""
+    base = np.array([0.3, 0.05, 1.0, exponent, 0.5, 0.5, 0.1, 0.05, 0.1, 0.05, 0.02])
+    rows = np.tile(base, (n, 1)) * np.random.default_rng(seed).uniform(0.8, 1.2, (n, base.size))
+    rows[:, 3] = exponent
+    return rows
+
+
+def prandtl_rows(n: int = 5) -> np.ndarray:
+    """k_h, 4 thresholds (rad), 4 weights per joint."""
+    row = [0.3, 0.01, 0.03, 0.06, 0.12, 0.4, 0.3, 0.2, 0.1]
+    return np.tile(np.array(row), (n, 1)) * np.linspace(1.0, 1.3, n)[:, None]
+
+
+def prandtl_rows_9(n: int = 5) -> np.ndarray:
+    """9 stop operators per joint: numpy sums them pairwise (8 accumulators), as the plugin does."""
+    r = 0.005 * 1.5 ** np.arange(9)
+    w = np.linspace(0.3, 0.02, 9)
+    return np.tile(np.concatenate([[0.3], r, w]), (n, 1))
+
+
+CASES = {
+    "bouc_wen": ("bouc_wen", bouc_wen_rows()),
+    "bouc_wen_n1.7": ("bouc_wen", bouc_wen_rows(exponent=1.7)),
+    "prandtl_ishlinskii": ("prandtl_ishlinskii", prandtl_rows()),
+    "prandtl_ishlinskii_9": ("prandtl_ishlinskii", prandtl_rows_9()),
+}
+
+
+def excitation(nstep: int, nv: int = 5, scale: float = 1.0) -> np.ndarray:
+    """(nstep, nv) joint torques (N m): a sine, faded in over one period, tapering to the tip."""
+    t = np.arange(nstep) * H
+    fade = np.where(t < 1 / FREQ, 0.5 * (1 - np.cos(np.pi * FREQ * t)), 1.0)
+    taper = np.linspace(1.0, 0.4, nv)
+    return scale * AMPLITUDE * (fade * np.sin(2 * np.pi * FREQ * t))[:, None] * taper
+
+
+def plugin_model(type_name: str, rows: np.ndarray, **chain) -> mujoco.MjModel:
+    spec = chain_spec(len(rows), **chain)
+    plugin.declare_plugin(spec, type_name, joint_names(len(rows)), rows)
+    return spec.compile()
+
+
+def run_plugin(model: mujoco.MjModel, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """qpos after each step, and the element state at each step's start (njoint x nstate)."""
+    data = mujoco.MjData(model)
+    view = plugin.state_view(model, data)
+    qs, states = np.empty_like(tau), np.empty((len(tau), *view.shape))
+    for k in range(len(tau)):
+        states[k] = view
+        data.qfrc_applied[:] = tau[k]
+        mujoco.mj_step(model, data)
+        qs[k] = data.qpos
+    return qs, states
+
+
+def run_python(
+    type_name: str, rows: np.ndarray, tau: np.ndarray, *, via: str = "applied"
+) -> tuple[np.ndarray, np.ndarray]:
+    """The reference: the Python element's advance then compute, before each mj_step.
+
+    via="applied": its torque joins qfrc_applied (the twin's way); via="passive": an
+    mjcb_passive callback adds it to qfrc_passive, where the plugin adds its own.
+    """
+    model = chain_spec(len(rows)).compile()
+    data = mujoco.MjData(model)
+    element = make_element(type_name, rows)
+    qadr, dadr = plugin.addresses(model, joint_names(len(rows)))
+    state = element.reset(data.qpos[qadr])
+    qs, states = np.empty_like(tau), np.empty((len(tau), *state.shape))
+
+    def passive(m: mujoco.MjModel, d: mujoco.MjData) -> None:
+        q = d.qpos[qadr]
+        element.advance(state, q)
+        d.qfrc_passive[dadr] += element.compute(state, q, d.qvel[dadr])
+
+    if via == "passive":
+        mujoco.set_mjcb_passive(passive)
+    try:
+        for k in range(len(tau)):
+            data.qfrc_applied[:] = tau[k]
+            if via == "applied":
+                q = data.qpos[qadr]
+                element.advance(state, q)
+                data.qfrc_applied[dadr] += element.compute(state, q, data.qvel[dadr])
+            mujoco.mj_step(model, data)
+            states[k] = state  # advanced to this step's starting angles
+            qs[k] = data.qpos
+    finally:
+        mujoco.set_mjcb_passive(None)
+    return qs, states
+
+
+def state_slice(model: mujoco.MjModel, spec: int, component: int) -> slice:
+    """Where one mjtState component lies in a state vector of ``spec`` (components in bit order)."""
+    start = sum(
+        mujoco.mj_stateSize(model, 1 << b)
+        for b in range(int(component).bit_length() - 1)
+        if int(spec) & (1 << b)
+    )
+    return slice(start, start + mujoco.mj_stateSize(model, int(component)))
+
+
+def external_work_per_cycle(qpos: np.ndarray, tau: np.ndarray) -> float:
+    """Sum over joints of the loop integral of applied torque over angle, last full cycle (J)."""
+    period = round(1.0 / (FREQ * H))
+    q, t = qpos[-period - 1 :], tau[-period - 1 :]
+    return float(np.sum(0.5 * (t[1:] + t[:-1]) * np.diff(q, axis=0)))
+
+
+def hysteresis_loop_area(qpos: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """Per joint, the loop integral of the hysteretic moment z over angle, last full cycle (J)."""
+    period = round(1.0 / (FREQ * H))
+    q, zz = qpos[-period - 1 :], z[-period - 1 :]
+    return np.sum(0.5 * (zz[1:] + zz[:-1]) * np.diff(q, axis=0), axis=0)
+
+
+REQUIRE_ENV = "SRM_REQUIRE_NATIVE_PLUGIN"  # "1" (CI): a missing plugin fails instead of skipping
+
+
+@pytest.fixture(scope="module")
+def native() -> None:
+    if not plugin.load():
+        reason = f"srm.hysteresis plugin not available: {plugin.unavailable_reason()}"
+        if os.environ.get(REQUIRE_ENV) == "1":
+            pytest.fail(f"{reason} ({REQUIRE_ENV}=1)")
+        pytest.skip(reason)
+
+
+# --- agreement with the Python element --------------------------------------------------------
+@pytest.mark.parametrize("case", CASES)
+def test_plugin_trajectory_equals_python_element_over_10s(native, case):
+    type_name, rows = CASES[case]
+    tau = excitation(STEPS_10S)
+    q_plugin, s_plugin = run_plugin(plugin_model(type_name, rows), tau)
+    q_python, s_python = run_python(type_name, rows, tau)
+    dq = np.max(np.abs(q_plugin - q_python))
+    ds = np.max(np.abs(s_plugin - s_python))
+    print(f"{case}: max |dq| = {dq:.3g} rad, max |dstate| = {ds:.3g} over 10 s")
+    assert dq <= 1e-10
+    assert ds <= 1e-10
+    # the element does something: without it the chain moves differently
+    q_bare, _ = run_python(type_name, _null_rows(type_name, rows), tau)
+    assert np.max(np.abs(q_plugin - q_bare)) > 1e-2
+
+
+def _null_rows(type_name: str, rows: np.ndarray) -> np.ndarray:
+    """Rows of the same type whose element exerts no moment (k_h = 0)."""
+    null = rows.copy()
+    null[:, 0] = 0.0
+    return null
+
+
+@pytest.mark.parametrize("case", ["bouc_wen", "prandtl_ishlinskii", "prandtl_ishlinskii_9"])
+def test_plugin_is_bit_identical_where_the_torque_is_summed_alike(native, case):
+    # The residual of the test above is the summation order of the forces only: the Python
+    # element's torque added to qfrc_passive (where the plugin adds) gives the same bits. (Bouc-Wen
+    # with n != 1 is left out: numpy's vectorised pow differs from libm's by an ulp.)
+    type_name, rows = CASES[case]
+    tau = excitation(3000)
+    q_plugin, s_plugin = run_plugin(plugin_model(type_name, rows), tau)
+    q_python, s_python = run_python(type_name, rows, tau, via="passive")
+    assert np.array_equal(q_plugin, q_python)
+    assert np.array_equal(s_plugin, s_python)
+
+
+def test_forward_is_pure_and_rk4_commits_at_the_integrated_angles(native):
+    type_name, rows = CASES["bouc_wen"]
+    model = plugin_model(type_name, rows)
+    tau = excitation(400)
+    plain, with_forward = mujoco.MjData(model), mujoco.MjData(model)
+    for k in range(len(tau)):
+        plain.qfrc_applied[:] = with_forward.qfrc_applied[:] = tau[k]
+        mujoco.mj_step(model, plain)
+        before = with_forward.plugin_state.copy()
+        for _ in range(3):
+            mujoco.mj_forward(model, with_forward)
+        assert np.array_equal(with_forward.plugin_state, before)
+        mujoco.mj_step(model, with_forward)
+    assert np.array_equal(plain.qpos, with_forward.qpos)
+    assert np.array_equal(plain.plugin_state, with_forward.plugin_state)
+
+    # RK4 evaluates the passive force at 4 stage positions; the state follows the final angles
+    rk4 = plugin_model(type_name, rows, integrator=mujoco.mjtIntegrator.mjINT_RK4)
+    data = mujoco.MjData(rk4)
+    view = plugin.state_view(rk4, data)
+    for k in range(len(tau)):
+        data.qfrc_applied[:] = tau[k]
+        mujoco.mj_step(rk4, data)
+        assert np.array_equal(view[:, -1], data.qpos)
+    assert np.max(np.abs(view[:, 0])) > 0.1  # hysteretic variable u has moved
+
+
+# --- state: save/restore, copy ----------------------------------------------------------------
+def test_get_set_state_continues_bit_identically(native):
+    type_name, rows = CASES["prandtl_ishlinskii"]
+    model = plugin_model(type_name, rows)
+    data = mujoco.MjData(model)
+    tau = excitation(1200)
+    for k in range(600):
+        data.qfrc_applied[:] = tau[k]
+        mujoco.mj_step(model, data)
+    saved = np.empty(mujoco.mj_stateSize(model, FULL))
+    mujoco.mj_getState(model, data, saved, FULL)
+    assert np.any(saved[state_slice(model, FULL, mujoco.mjtState.mjSTATE_PLUGIN)] != 0)
+    copied = copy.copy(data)  # mj_copyData: the plugin's copy callback
+
+    def continue_from(d: mujoco.MjData) -> np.ndarray:
+        out = []
+        for k in range(600, 1200):
+            d.qfrc_applied[:] = tau[k]
+            mujoco.mj_step(model, d)
+            out.append(np.concatenate([d.qpos, d.plugin_state]))
+        return np.array(out)
+
+    first = continue_from(data)
+    restored = mujoco.MjData(model)
+    mujoco.mj_setState(model, restored, saved, FULL)
+    assert np.array_equal(continue_from(restored), first)
+    assert np.array_equal(continue_from(copied), first)
+    # the hysteresis memory is in the state: a virgin element continues differently
+    virgin = mujoco.MjData(model)
+    mujoco.mj_setState(model, virgin, saved, FULL)
+    plugin.reset_state(model, virgin)
+    assert np.max(np.abs(continue_from(virgin)[:, :5] - first[:, :5])) > 1e-3
+
+
+# --- MuJoCo's tools: rollout and batch --------------------------------------------------------
+LOOP_STEPS = 6000  # three periods: faded in over the first, the loops measured on the last
+
+
+def test_rollout_shows_the_hysteresis_loop(native):
+    type_name, rows = CASES["bouc_wen"]
+    tau = excitation(LOOP_STEPS)
+    spec = chain_spec(gravity=False)  # at rest in equilibrium: the cycles close
+    plugin.declare_plugin(spec, type_name, joint_names(), rows)
+    model = spec.compile()
+    bare = chain_spec(gravity=False).compile()
+    work = {}
+    for key, m in (("plugin", model), ("bare", bare)):
+        d = mujoco.MjData(m)
+        initial = np.empty(mujoco.mj_stateSize(m, FULL))
+        mujoco.mj_getState(m, d, initial, FULL)
+        states, _ = mujoco.rollout.rollout(m, d, initial, tau[None], control_spec=APPLIED)
+        qpos = states[0][:, state_slice(m, FULL, mujoco.mjtState.mjSTATE_QPOS)]
+        work[key] = external_work_per_cycle(qpos, tau)
+        if key == "plugin":
+            pstate = states[0][:, state_slice(m, FULL, mujoco.mjtState.mjSTATE_PLUGIN)]
+            z = make_element(type_name, rows).restoring_moment(pstate.reshape(LOOP_STEPS, 5, 2))
+            loops = hysteresis_loop_area(qpos, z)
+            assert np.array_equal(qpos, run_plugin(model, tau)[0])  # rollout = mj_step loop
+    print(f"rollout: loop areas {loops} J; external work per cycle {work}")
+    assert np.all(loops > 0)  # each joint's moment-angle loop encloses dissipated energy
+    # the applied torque pays for the loops: without the plugin only the dampers take work
+    assert work["plugin"] - work["bare"] > 0.5 * loops.sum()
+    assert work["plugin"] > 5 * work["bare"] > 0
+
+
+def test_batch_shows_the_hysteresis_loop_per_simulation(native):
+    type_name, rows = CASES["prandtl_ishlinskii"]
+    scales = np.array([0.5, 1.0, 1.5])
+    tau = np.stack([excitation(LOOP_STEPS, scale=s) for s in scales])
+    model = plugin_model(type_name, rows, gravity=False)
+    bare_model = chain_spec(gravity=False).compile()
+    out = {}
+    for key, m in (("plugin", model), ("bare", bare_model)):
+        batch = mujoco.batch.Batch(m, nsim=len(scales), nthread=2)
+        batch.reset()
+        record = ("qpos", "plugin_state") if key == "plugin" else ("qpos",)
+        out[key] = batch.rollout(LOOP_STEPS, control=tau, control_spec=APPLIED, record=record)
+    qpos = out["plugin"]["qpos"]
+    assert np.array_equal(qpos[1], run_plugin(model, tau[1])[0])  # as mj_step runs it
+    element = make_element(type_name, rows)
+    loops = [
+        hysteresis_loop_area(qpos[i], element.restoring_moment(ps.reshape(LOOP_STEPS, 5, 5)))
+        for i, ps in enumerate(out["plugin"]["plugin_state"])
+    ]
+    work = [external_work_per_cycle(qpos[i], tau[i]) for i in range(len(scales))]
+    bare = [external_work_per_cycle(out["bare"]["qpos"][i], tau[i]) for i in range(len(scales))]
+    print(f"batch: loop areas {[a.sum() for a in loops]} J, work {work} J, bare {bare} J")
+    for i in range(len(scales)):
+        assert np.all(loops[i] > 0)
+        assert work[i] - bare[i] > 0.5 * loops[i].sum()
+    assert loops[0].sum() < loops[1].sum() < loops[2].sum()  # larger cycles, larger loops
+
+
+# --- declaring, reading, stripping ------------------------------------------------------------
+def test_declaration_round_trips_through_spec_model_and_xml(native):
+    type_name, rows = CASES["bouc_wen"]
+    spec = chain_spec()
+    plugin.declare_plugin(spec, type_name, joint_names(), rows)
+    model = spec.compile()
+    xml = spec.to_xml()
+    for source in (spec, model, xml, mujoco.MjModel.from_xml_string(xml)):
+        got = plugin.read_declaration(source)
+        assert got.type_name == type_name
+        assert got.joint_names == joint_names()
+        assert np.array_equal(got.rows, rows)  # exact: the config carries repr() of each float
+    assert model.body_plugin[model.body("link_0").id] == 0  # on the first joint's body
+
+    # the text path declares the same model, and needs no plugin
+    bare = chain_spec()
+    bare.compile()
+    bare_xml = bare.to_xml()
+    text = plugin.declare_plugin_xml(bare_xml, type_name, joint_names(), rows)
+    from_text = mujoco.MjModel.from_xml_string(text)
+    from_spec_xml = mujoco.MjModel.from_xml_string(xml)  # both with the XML's 6-digit geometry
+    assert bytes(from_text.plugin_attr) == bytes(model.plugin_attr)
+    tau = excitation(500)
+    assert np.array_equal(run_plugin(from_text, tau)[0], run_plugin(from_spec_xml, tau)[0])
+
+    # stripping gives the bare chain back
+    stripped = mujoco.MjModel.from_xml_string(plugin.strip_plugin_xml(text))
+    assert stripped.nplugin == 0 and plugin.read_declaration(stripped) is None
+    got = plugin.strip_plugin(spec)
+    assert got.type_name == type_name and np.array_equal(got.rows, rows)
+    assert plugin.read_declaration(spec) is None
+    m_spec = spec.compile()
+    assert m_spec.nplugin == 0 and np.all(m_spec.body_plugin == -1)
+    q = {}
+    for key, m in (("stripped", stripped), ("bare", mujoco.MjModel.from_xml_string(bare_xml))):
+        d = mujoco.MjData(m)
+        q[key] = []
+        for k in range(len(tau)):
+            d.qfrc_applied[:] = tau[k]
+            mujoco.mj_step(m, d)
+            q[key].append(d.qpos.copy())
+    assert np.array_equal(np.array(q["stripped"]), np.array(q["bare"]))
+
+
+def test_declare_rejects_inconsistent_input():
+    spec = chain_spec()
+    rows = CASES["bouc_wen"][1]
+    with pytest.raises(ValueError, match="one row per joint"):
+        plugin.declare_plugin(spec, "bouc_wen", joint_names()[:4], rows)
+    with pytest.raises(ValueError, match="no joint 'nope'"):
+        plugin.declare_plugin(spec, "bouc_wen", [*joint_names()[:4], "nope"], rows)
+    with pytest.raises(ValueError, match="expected params of shape"):
+        plugin.declare_plugin(spec, "bouc_wen", joint_names(), rows[:, :10])
+    with pytest.raises(ValueError, match="unknown hysteresis element type"):
+        plugin.declare_plugin(spec, "preisach", joint_names(), rows)
+    plugin.declare_plugin(spec, "bouc_wen", joint_names(), rows)
+    with pytest.raises(ValueError, match="already declares"):
+        plugin.declare_plugin(spec, "bouc_wen", joint_names(), rows)
+
+
+ONE_ROW = "1 0.05 1 1 0.5 0.5 0 0 0.1 0.05 0"
+TWO_ROWS = f"{ONE_ROW} {ONE_ROW}"
+
+
+@pytest.mark.parametrize(
+    ("config", "message"),
+    [
+        ({"type": "preisach"}, "type = 'preisach', expected"),
+        ({"joints": "hinge_0 nope", "params": TWO_ROWS}, "no joint named 'nope'"),
+        ({"joints": "hinge_0 hinge_0", "params": TWO_ROWS}, "listed twice"),
+        ({"params": "1 0.05 1 1 0.5 0.5 0 0 0.1 0.05"}, "10 params per joint, expected 11"),
+        ({"params": "1 0.05 1 1 0.5 oops 0 0 0.1 0.05 0"}, "entry 5 = 'oops' is not a number"),
+        ({"params": "1 0 1 1 0.5 0.5 0 0 0.1 0.05 0"}, "q_y = 0"),
+        ({"type": "prandtl_ishlinskii", "params": "1 -0.1 0.5"}, "threshold 0 = -0.1"),
+    ],
+)
+def test_the_engine_reports_a_bad_configuration(native, config, message):
+    spec = chain_spec(1)
+    spec.activate_plugin(plugin.PLUGIN_NAME)
+    instance = spec.add_plugin(name="h", plugin_name=plugin.PLUGIN_NAME)
+    instance.config = {
+        "type": "bouc_wen",
+        "joints": "hinge_0",
+        "params": "1 0.05 1 1 0.5 0.5 0 0 0.1 0.05 0",
+        **config,
+    }
+    with pytest.raises(ValueError, match=message):
+        spec.compile()
+
+
+# --- building and falling back ----------------------------------------------------------------
+def test_build_is_cached_and_keyed_on_the_source(native, tmp_path, monkeypatch):
+    first = native_build.build()
+    mtime = first.stat().st_mtime_ns
+    assert native_build.build() == first and first.stat().st_mtime_ns == mtime
+    toolchain = native_build.find_toolchain()
+    changed = tmp_path / "srm_hysteresis.c"
+    changed.write_text(native_build.SOURCE.read_text() + "\n// changed\n")
+    key = native_build.build_key(toolchain)
+    monkeypatch.setattr(native_build, "SOURCE", changed)
+    assert native_build.build_key(toolchain) != key
+    rebuilt = native_build.build(cache=tmp_path / "cache")
+    assert rebuilt.is_file() and rebuilt.name != first.name
+
+
+def _run_python(code: str, env: dict[str, str]) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-c", textwrap.dedent(code)],
+        cwd=ROOT,
+        env={**os.environ, **env},
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+
+
+def test_without_the_plugin_the_xml_still_serves_the_python_element(tmp_path):
+    # a fresh process with no compiler on PATH and an empty cache: load() falls back, once
+    type_name, rows = CASES["bouc_wen"]
+    bare = chain_spec()
+    bare.compile()
+    xml = plugin.declare_plugin_xml(bare.to_xml(), type_name, joint_names(), rows)
+    (tmp_path / "chain.xml").write_text(xml)
+    code = f"""
+        import warnings, mujoco, numpy as np
+        from twin import plugin
+        xml = open({str(tmp_path / "chain.xml")!r}).read()
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            print("loaded", plugin.load(), plugin.load())
+        print("warnings", len(caught), caught[0].message if caught else "")
+        try:
+            mujoco.MjModel.from_xml_string(xml)
+            print("parsed with the plugin declared")
+        except ValueError:
+            print("unparsable as declared")
+        model = mujoco.MjModel.from_xml_string(plugin.strip_plugin_xml(xml))
+        decl = plugin.read_declaration(xml)
+        print("fallback", model.nplugin, decl.type_name, decl.rows.shape)
+        print("exact", np.array_equal(decl.rows, np.array({rows.tolist()!r})))
+    """
+    env = {"PATH": str(tmp_path), "CC": "", "SRM_NATIVE_CACHE": str(tmp_path / "cache")}
+    result = _run_python(code, env)
+    assert result.returncode == 0, result.stderr
+    out = result.stdout
+    assert "loaded False False" in out
+    assert "warnings 1" in out and "no C compiler found" in out
+    assert "unparsable as declared" in out
+    assert "fallback 0 bouc_wen (5, 11)" in out
+    assert "exact True" in out
+
+    disabled = _run_python(
+        "from twin import plugin; print(plugin.load(), plugin.unavailable_reason())",
+        {"SRM_NATIVE_PLUGIN": "0"},
+    )
+    assert disabled.stdout.startswith("False disabled by SRM_NATIVE_PLUGIN=0"), disabled.stderr
+
+
+def test_an_installed_entry_point_registers_the_plugin_on_import_mujoco(native, tmp_path):
+    # what `pip install` of the project gives (pyproject: [project.entry-points."mujoco.plugins"]
+    # srm_hysteresis = "twin.plugin:load"), so `python -m mujoco.viewer --mjcf=...` sees it
+    dist = tmp_path / "srm_entry_check-0.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: srm-entry-check\nVersion: 0\n")
+    (dist / "entry_points.txt").write_text("[mujoco.plugins]\nsrm_hysteresis = twin.plugin:load\n")
+    type_name, rows = CASES["bouc_wen"]
+    spec = chain_spec()
+    plugin.declare_plugin(spec, type_name, joint_names(), rows)
+    spec.compile()
+    (tmp_path / "chain.xml").write_text(spec.to_xml())
+    code = f"""
+        import mujoco  # nothing else: the entry point loads the plugin
+        model = mujoco.MjModel.from_xml_string(open({str(tmp_path / "chain.xml")!r}).read())
+        print("nplugin", model.nplugin)
+    """
+    path = os.pathsep.join([str(tmp_path), str(ROOT), os.environ.get("PYTHONPATH", "")])
+    result = _run_python(code, {"PYTHONPATH": path})
+    assert result.returncode == 0, result.stderr
+    assert "nplugin 1" in result.stdout
+
+
+# --- cost (measured, not asserted) ------------------------------------------------------------
+@pytest.mark.parametrize("nlink", [5, 20])
+def test_measure_step_overhead(native, nlink, record_property):
+    type_name, rows = "bouc_wen", bouc_wen_rows(nlink)
+    result = plugin.measure_overhead(chain_spec(nlink), type_name, joint_names(nlink), rows)
+    print(
+        f"{nlink} links: bare {result.bare_us:.2f} us/step, plugin {result.plugin_us:.2f} us "
+        f"(ratio {result.plugin_ratio:.3f}), Python element {result.python_us:.2f} us "
+        f"(ratio {result.python_ratio:.2f})"
+    )
+    record_property(f"overhead_{nlink}_links", result._asdict())
+    assert all(np.isfinite(v) and v > 0 for v in result)

@@ -1,0 +1,486 @@
+// MuJoCo engine plugin "srm.hysteresis": the hysteretic joint element of the SRM twin, natively.
+//
+// The readable reference is twin/hysteresis.py; this file implements exactly the same laws in the
+// same floating-point order, so a plugin model and the Python element give the same trajectories.
+//
+// Configuration (one explicit <instance> per element, attached to a body as its passive plugin):
+//   type    "bouc_wen" | "prandtl_ishlinskii"
+//   joints  whitespace-separated names of hinge or slide joints (one element per joint)
+//   params  whitespace-separated parameter rows, one row per joint, row-major:
+//           bouc_wen            k_h q_y A n b0 b1 b2 b3 b4 b5 b6   (11 per joint)
+//           prandtl_ishlinskii  k_h r_1..r_m w_1..w_m             (1 + 2 m per joint)
+//
+// State (mjData.plugin_state, njoint x nstate per instance, joint-major, as the Python element):
+//   bouc_wen            [u, q_prev]
+//   prandtl_ishlinskii  [s_1..s_m, q_prev]
+// q_prev is the joint angle the state was last advanced to.
+//
+// Per physics step:
+//   compute (mjPLUGIN_PASSIVE, inside mj_forward): the state advanced to the current qpos, without
+//     storing it, gives the torque -restoring moment, added to qfrc_passive. compute is a pure
+//     function of (plugin_state, qpos), so mj_forward may run it any number of times, and each RK4
+//     stage sees the hysteresis at its own positions.
+//   advance (after MuJoCo integrates qpos): the state is advanced to the new qpos and stored.
+// advance(state, q) is driven by the increment q - q_prev and is idempotent for an unchanged q.
+// With a state advanced to the step's starting angles (after reset or a previous step), the torque
+// of each step is the Python element's advance-then-compute before mj_step, bit for bit.
+
+#include <ctype.h>
+#include <math.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include <mujoco/mujoco.h>
+
+#define SRM_PLUGIN_NAME "srm.hysteresis"
+#define SRM_ERRLEN 300
+
+enum { SRM_BOUC_WEN = 0, SRM_PRANDTL_ISHLINSKII = 1 };
+enum { BW_NPARAM = 11 };
+
+static const char* const kAttributes[] = {"type", "joints", "params"};
+static const char* const kTypeNames[] = {"bouc_wen", "prandtl_ishlinskii"};
+
+// Parsed configuration of one instance (plugin data: derived from the model alone).
+typedef struct {
+  int type;
+  int njoint;
+  int nparam;        // parameters per joint
+  int nstate;        // state entries per joint
+  int nop;           // Prandtl-Ishlinskii stop operators per joint (0 for Bouc-Wen)
+  int* qposadr;      // njoint
+  int* dofadr;       // njoint
+  mjtNum* params;    // njoint x nparam
+  mjtNum* inv_qy;    // njoint: Bouc-Wen 1 / q_y
+  mjtNum* scratch;   // nop: the advanced stop operators of one joint
+} SrmElement;
+
+
+//---------------------------------- configuration -------------------------------------------------
+
+static void freeElement(SrmElement* e) {
+  if (!e) {
+    return;
+  }
+  free(e->qposadr);
+  free(e->dofadr);
+  free(e->params);
+  free(e->inv_qy);
+  free(e->scratch);
+  free(e);
+}
+
+static const char* config(const mjModel* m, int instance, const char* key) {
+  const char* value = mj_getPluginConfig(m, instance, key);
+  return value ? value : "";
+}
+
+static const char* skipSpace(const char* s) {
+  while (*s && isspace((unsigned char)*s)) {
+    s++;
+  }
+  return s;
+}
+
+static int countTokens(const char* s) {
+  int n = 0;
+  s = skipSpace(s);
+  while (*s) {
+    n++;
+    while (*s && !isspace((unsigned char)*s)) {
+      s++;
+    }
+    s = skipSpace(s);
+  }
+  return n;
+}
+
+// Element type and sizes from the configuration; returns 0 on success, else writes err.
+static int parseSizes(const mjModel* m, int instance, SrmElement* e, mjtNum** values,
+                      char* err) {
+  const char* type = skipSpace(config(m, instance, "type"));
+  size_t len = strlen(type);
+  while (len && isspace((unsigned char)type[len - 1])) {
+    len--;
+  }
+  e->type = -1;
+  for (int t = 0; t < 2; t++) {
+    if (len == strlen(kTypeNames[t]) && !strncmp(type, kTypeNames[t], len)) {
+      e->type = t;
+    }
+  }
+  if (e->type < 0) {
+    snprintf(err, SRM_ERRLEN, "type = '%.*s', expected 'bouc_wen' or 'prandtl_ishlinskii'",
+             (int)(len > 60 ? 60 : len), type);
+    return -1;
+  }
+
+  e->njoint = countTokens(config(m, instance, "joints"));
+  if (e->njoint < 1) {
+    snprintf(err, SRM_ERRLEN, "joints is empty, expected at least one joint name");
+    return -1;
+  }
+
+  // numbers of params
+  const char* s = config(m, instance, "params");
+  int count = countTokens(s);
+  mjtNum* v = (mjtNum*)malloc(sizeof(mjtNum) * (count ? count : 1));
+  if (!v) {
+    snprintf(err, SRM_ERRLEN, "out of memory");
+    return -1;
+  }
+  for (int i = 0; i < count; i++) {
+    s = skipSpace(s);
+    char* end;
+    v[i] = strtod(s, &end);
+    if (end == s || (*end && !isspace((unsigned char)*end))) {
+      const char* tok_end = s;
+      while (*tok_end && !isspace((unsigned char)*tok_end)) {
+        tok_end++;
+      }
+      snprintf(err, SRM_ERRLEN, "params entry %d = '%.*s' is not a number", i,
+               (int)(tok_end - s > 40 ? 40 : tok_end - s), s);
+      free(v);
+      return -1;
+    }
+    if (!isfinite(v[i])) {
+      snprintf(err, SRM_ERRLEN, "params entry %d = %g, expected a finite number", i, v[i]);
+      free(v);
+      return -1;
+    }
+    s = end;
+  }
+  if (count == 0 || count % e->njoint) {
+    snprintf(err, SRM_ERRLEN,
+             "params has %d numbers for %d joints, expected one row of equal length per joint",
+             count, e->njoint);
+    free(v);
+    return -1;
+  }
+  e->nparam = count / e->njoint;
+
+  if (e->type == SRM_BOUC_WEN) {
+    if (e->nparam != BW_NPARAM) {
+      snprintf(err, SRM_ERRLEN,
+               "bouc_wen: %d params per joint, expected 11 (k_h q_y A n b0 b1 b2 b3 b4 b5 b6)",
+               e->nparam);
+      free(v);
+      return -1;
+    }
+    for (int j = 0; j < e->njoint; j++) {
+      if (v[j * BW_NPARAM + 1] == 0) {
+        snprintf(err, SRM_ERRLEN, "bouc_wen: joint %d has q_y = 0, expected q_y != 0", j);
+        free(v);
+        return -1;
+      }
+    }
+    e->nop = 0;
+    e->nstate = 2;
+  } else {
+    if (e->nparam < 3 || (e->nparam - 1) % 2) {
+      snprintf(err, SRM_ERRLEN,
+               "prandtl_ishlinskii: %d params per joint, expected 1 + 2 m (k_h, m thresholds, "
+               "m weights) with m >= 1", e->nparam);
+      free(v);
+      return -1;
+    }
+    e->nop = (e->nparam - 1) / 2;
+    for (int j = 0; j < e->njoint; j++) {
+      for (int k = 0; k < e->nop; k++) {
+        mjtNum r = v[j * e->nparam + 1 + k];
+        if (r <= 0) {
+          snprintf(err, SRM_ERRLEN,
+                   "prandtl_ishlinskii: joint %d threshold %d = %g, expected > 0", j, k, r);
+          free(v);
+          return -1;
+        }
+      }
+    }
+    e->nstate = e->nop + 1;
+  }
+  *values = v;
+  return 0;
+}
+
+// Full configuration with joint addresses; returns NULL and writes err on failure.
+static SrmElement* parseElement(const mjModel* m, int instance, char* err) {
+  SrmElement* e = (SrmElement*)calloc(1, sizeof(SrmElement));
+  if (!e) {
+    snprintf(err, SRM_ERRLEN, "out of memory");
+    return NULL;
+  }
+  mjtNum* values = NULL;
+  if (parseSizes(m, instance, e, &values, err)) {
+    free(e);
+    return NULL;
+  }
+  e->params = values;
+  e->qposadr = (int*)malloc(sizeof(int) * e->njoint);
+  e->dofadr = (int*)malloc(sizeof(int) * e->njoint);
+  e->inv_qy = (mjtNum*)malloc(sizeof(mjtNum) * e->njoint);
+  e->scratch = (mjtNum*)malloc(sizeof(mjtNum) * (e->nop ? e->nop : 1));
+  if (!e->qposadr || !e->dofadr || !e->inv_qy || !e->scratch) {
+    snprintf(err, SRM_ERRLEN, "out of memory");
+    freeElement(e);
+    return NULL;
+  }
+  for (int j = 0; j < e->njoint; j++) {
+    e->inv_qy[j] = e->type == SRM_BOUC_WEN ? 1.0 / e->params[j * e->nparam + 1] : 0;
+  }
+
+  const char* s = skipSpace(config(m, instance, "joints"));
+  char name[256];
+  for (int j = 0; j < e->njoint; j++) {
+    const char* end = s;
+    while (*end && !isspace((unsigned char)*end)) {
+      end++;
+    }
+    size_t len = (size_t)(end - s);
+    if (len >= sizeof(name)) {
+      snprintf(err, SRM_ERRLEN, "joint name %d is longer than %d characters", j,
+               (int)sizeof(name) - 1);
+      freeElement(e);
+      return NULL;
+    }
+    memcpy(name, s, len);
+    name[len] = '\0';
+    int id = mj_name2id(m, mjOBJ_JOINT, name);
+    if (id < 0) {
+      snprintf(err, SRM_ERRLEN, "joints: no joint named '%s'", name);
+      freeElement(e);
+      return NULL;
+    }
+    if (m->jnt_type[id] != mjJNT_HINGE && m->jnt_type[id] != mjJNT_SLIDE) {
+      snprintf(err, SRM_ERRLEN, "joints: '%s' is not a hinge or slide joint", name);
+      freeElement(e);
+      return NULL;
+    }
+    for (int k = 0; k < j; k++) {
+      if (e->qposadr[k] == m->jnt_qposadr[id]) {
+        snprintf(err, SRM_ERRLEN, "joints: '%s' is listed twice", name);
+        freeElement(e);
+        return NULL;
+      }
+    }
+    e->qposadr[j] = m->jnt_qposadr[id];
+    e->dofadr[j] = m->jnt_dofadr[id];
+    s = skipSpace(end);
+  }
+  return e;
+}
+
+
+//---------------------------------- the element laws ----------------------------------------------
+
+// np.sign
+static inline mjtNum sgn(mjtNum x) {
+  return x > 0 ? 1.0 : (x < 0 ? -1.0 : (x == 0 ? 0.0 : x));
+}
+
+// np.sum of a contiguous row: numpy's pairwise summation (8 accumulators, blocks of 128)
+static mjtNum pairwiseSum(const mjtNum* a, int n) {
+  if (n < 8) {
+    mjtNum res = 0.;
+    for (int i = 0; i < n; i++) {
+      res += a[i];
+    }
+    return res;
+  } else if (n <= 128) {
+    mjtNum r[8];
+    for (int j = 0; j < 8; j++) {
+      r[j] = a[j];
+    }
+    int i;
+    for (i = 8; i < n - (n % 8); i += 8) {
+      for (int j = 0; j < 8; j++) {
+        r[j] += a[i + j];
+      }
+    }
+    mjtNum res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
+    for (; i < n; i++) {
+      res += a[i];
+    }
+    return res;
+  } else {
+    int n2 = n / 2;
+    n2 -= n2 % 8;
+    return pairwiseSum(a, n2) + pairwiseSum(a + n2, n - n2);
+  }
+}
+
+// Bouc-Wen: u advanced from the stored state to angle q (twin/hysteresis.py BoucWen.advance, with
+// its grouping of psi by sgn(dq), sgn(u), sgn(q); the terms it skips are zeros here, which round
+// alike). inv_qy = 1 / q_y, as the Python element precomputes it.
+static inline mjtNum boucWenAdvance(const mjtNum* p, mjtNum inv_qy, const mjtNum* st, mjtNum q) {
+  mjtNum u = st[0];
+  mjtNum dq = q - st[1];
+  mjtNum sdq = sgn(dq), su = sgn(u), sq = sgn(q);
+  mjtNum psi = p[4] + sdq * (p[5] * su + p[8]);   // b0 + sgn(dq) (b1 sgn(u) + b4)
+  psi = psi + p[9] * su;                           //    + b5 sgn(u)
+  psi = psi + sq * (p[6] * sdq + p[7] * su + p[10]);  // + sgn(q) (b2 sgn(dq) + b3 sgn(u) + b6)
+  mjtNum mag = p[3] == 1.0 ? fabs(u) : pow(fabs(u), p[3]);
+  return u + dq * inv_qy * (p[2] - mag * psi);
+}
+
+// Prandtl-Ishlinskii: stop operators advanced from the stored state to angle q, into s
+static inline void stopAdvance(const mjtNum* r, int nop, const mjtNum* st, mjtNum q, mjtNum* s) {
+  mjtNum dq = q - st[nop];
+  for (int k = 0; k < nop; k++) {
+    mjtNum x = st[k] + dq;
+    mjtNum lo = -r[k];
+    x = x > lo ? x : lo;                 // np.clip = min(max(x, lo), hi)
+    s[k] = x < r[k] ? x : r[k];
+  }
+}
+
+// Prandtl-Ishlinskii restoring moment k_h sum_k w_k s_k, with scratch for the products
+static inline mjtNum stopMoment(const mjtNum* p, int nop, const mjtNum* s, mjtNum* prod) {
+  const mjtNum* w = p + 1 + nop;
+  for (int k = 0; k < nop; k++) {
+    prod[k] = w[k] * s[k];
+  }
+  return p[0] * pairwiseSum(prod, nop);
+}
+
+
+//---------------------------------- plugin callbacks ----------------------------------------------
+
+static int srmNstate(const mjModel* m, int instance) {
+  SrmElement e;
+  mjtNum* values = NULL;
+  char err[SRM_ERRLEN];
+  if (parseSizes(m, instance, &e, &values, err)) {
+    return 0;  // init reports the error
+  }
+  free(values);
+  return e.njoint * e.nstate;
+}
+
+static int srmInit(const mjModel* m, mjData* d, int instance) {
+  char err[SRM_ERRLEN];
+  SrmElement* e = parseElement(m, instance, err);
+  if (!e) {
+    mju_warning(SRM_PLUGIN_NAME " instance %d: %s", instance, err);
+    return -1;
+  }
+  if (m->plugin_statenum[instance] != e->njoint * e->nstate) {
+    mju_warning(SRM_PLUGIN_NAME " instance %d: plugin state has %d entries, expected %d",
+                instance, m->plugin_statenum[instance], e->njoint * e->nstate);
+    freeElement(e);
+    return -1;
+  }
+  d->plugin_data[instance] = (uintptr_t)e;
+  return 0;
+}
+
+static void srmDestroy(mjData* d, int instance) {
+  freeElement((SrmElement*)d->plugin_data[instance]);
+  d->plugin_data[instance] = 0;
+}
+
+static void srmCopy(mjData* dest, const mjModel* m, const mjData* src, int instance) {
+  // the plugin data depends on the model alone: keep dest's own, or make it
+  (void)src;
+  if (!dest->plugin_data[instance]) {
+    char err[SRM_ERRLEN];
+    SrmElement* e = parseElement(m, instance, err);
+    if (!e) {
+      mju_warning(SRM_PLUGIN_NAME " instance %d: %s", instance, err);
+    }
+    dest->plugin_data[instance] = (uintptr_t)e;
+  }
+}
+
+// virgin state (no hysteretic memory) at the model's reference angles qpos0
+static void srmReset(const mjModel* m, mjtNum* plugin_state, void* plugin_data, int instance) {
+  SrmElement* e = (SrmElement*)plugin_data;
+  SrmElement* own = NULL;
+  if (!e) {
+    char err[SRM_ERRLEN];
+    e = own = parseElement(m, instance, err);
+    if (!e) {
+      return;
+    }
+  }
+  for (int j = 0; j < e->njoint; j++) {
+    mjtNum* st = plugin_state + j * e->nstate;
+    memset(st, 0, sizeof(mjtNum) * (e->nstate - 1));
+    st[e->nstate - 1] = m->qpos0[e->qposadr[j]];
+  }
+  freeElement(own);
+}
+
+// joint torques of the state advanced to the current qpos (the state is not written); within
+// mj_step the state was advanced to this qpos at the end of the previous step, so the increment is
+// exactly zero and the advance an identity, skipped
+static void srmCompute(const mjModel* m, mjData* d, int instance, int capability_bit) {
+  if (!(capability_bit & mjPLUGIN_PASSIVE)) {
+    return;
+  }
+  const SrmElement* e = (const SrmElement*)d->plugin_data[instance];
+  if (!e) {
+    return;
+  }
+  const mjtNum* state = d->plugin_state + m->plugin_stateadr[instance];
+  for (int j = 0; j < e->njoint; j++) {
+    const mjtNum* p = e->params + j * e->nparam;
+    const mjtNum* st = state + j * e->nstate;
+    mjtNum q = d->qpos[e->qposadr[j]];
+    int moved = q != st[e->nstate - 1];
+    mjtNum restoring;
+    if (e->type == SRM_BOUC_WEN) {
+      restoring = p[0] * p[1] * (moved ? boucWenAdvance(p, e->inv_qy[j], st, q) : st[0]);
+    } else {
+      if (moved) {
+        stopAdvance(p + 1, e->nop, st, q, e->scratch);
+      } else {
+        memcpy(e->scratch, st, sizeof(mjtNum) * e->nop);
+      }
+      restoring = stopMoment(p, e->nop, e->scratch, e->scratch);
+    }
+    d->qfrc_passive[e->dofadr[j]] += -restoring;
+  }
+}
+
+// store the state advanced to the integrated qpos
+static void srmAdvance(const mjModel* m, mjData* d, int instance) {
+  const SrmElement* e = (const SrmElement*)d->plugin_data[instance];
+  if (!e) {
+    return;
+  }
+  mjtNum* state = d->plugin_state + m->plugin_stateadr[instance];
+  for (int j = 0; j < e->njoint; j++) {
+    const mjtNum* p = e->params + j * e->nparam;
+    mjtNum* st = state + j * e->nstate;
+    mjtNum q = d->qpos[e->qposadr[j]];
+    if (e->type == SRM_BOUC_WEN) {
+      st[0] = boucWenAdvance(p, e->inv_qy[j], st, q);
+    } else {
+      stopAdvance(p + 1, e->nop, st, q, e->scratch);
+      memcpy(st, e->scratch, sizeof(mjtNum) * e->nop);
+    }
+    st[e->nstate - 1] = q;
+  }
+}
+
+
+//---------------------------------- registration --------------------------------------------------
+
+mjPLUGIN_LIB_INIT(srm_hysteresis) {
+  mjpPlugin plugin;
+  mjp_defaultPlugin(&plugin);
+  plugin.name = SRM_PLUGIN_NAME;
+  plugin.capabilityflags = mjPLUGIN_PASSIVE;
+  plugin.nattribute = (int)(sizeof(kAttributes) / sizeof(kAttributes[0]));
+  plugin.attributes = kAttributes;
+  plugin.nstate = srmNstate;
+  plugin.init = srmInit;
+  plugin.destroy = srmDestroy;
+  plugin.copy = srmCopy;
+  plugin.reset = srmReset;
+  plugin.compute = srmCompute;
+  plugin.advance = srmAdvance;
+  mjp_registerPlugin(&plugin);
+}

@@ -1,0 +1,482 @@
+"""The native hysteresis plugin ``srm.hysteresis``: load it, declare it in a model, read it back.
+
+The plugin (``twin/native/srm_hysteresis.c``) is the C twin of ``twin.hysteresis``: same element
+types, same per-joint parameter rows, same state layout, same per-step order, so a model that
+declares it is hysteretic in every MuJoCo tool (``mujoco.rollout``, ``mujoco.batch``, the viewer)
+and agrees with the Python element to rounding.
+
+In MJCF the element is one explicit plugin instance, attached to a body as its passive plugin::
+
+    <extension>
+      <plugin plugin="srm.hysteresis">
+        <instance name="srm_hysteresis">
+          <config key="type" value="bouc_wen"/>
+          <config key="joints" value="bend_1 bend_2"/>
+          <config key="params" value="k_h q_y A n b0 ... b6  k_h q_y A n b0 ... b6"/>
+        </instance>
+      </plugin>
+    </extension>
+    <worldbody> ... <body name="link_1"> <plugin instance="srm_hysteresis"/> ...
+
+``params`` holds the parameter rows of ``twin.hysteresis.joint_params``, one per joint, row-major.
+The state (``mjData.plugin_state``) is the Python element's ``(njoint, nstate)`` array, joint-major.
+After ``mj_step`` it is the state advanced to the new joint angles (the Python element holds it at
+the step's starting angles until its next ``advance``; the two agree after that ``advance``).
+
+MuJoCo refuses to parse an XML that names an unregistered plugin, so the Python fallback works on
+the XML text: ``read_declaration(xml)`` and ``strip_plugin_xml(xml)`` need no plugin.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ctypes
+import functools
+import os
+import re
+import sys
+import time
+import warnings
+import xml.etree.ElementTree as ET
+from collections.abc import Sequence
+from typing import NamedTuple
+from xml.sax.saxutils import quoteattr
+
+import mujoco
+import numpy as np
+
+from twin.hysteresis import make_element
+from twin.native import build as native_build
+
+PLUGIN_NAME = "srm.hysteresis"
+INSTANCE_NAME = "srm_hysteresis"
+ATTRIBUTES = ("type", "joints", "params")  # config keys, in the plugin's registration order
+DISABLE_ENV = "SRM_NATIVE_PLUGIN"  # "0": never load the plugin (the twin uses the Python element)
+
+_state: dict[str, str | None] = {"library": None, "failure": None}
+
+
+class Declaration(NamedTuple):
+    """A declared hysteretic element: its type, its joints and one parameter row per joint."""
+
+    type_name: str
+    joint_names: list[str]
+    rows: np.ndarray  # (njoint, nparam), as twin.hysteresis.joint_params
+
+
+# --- loading ----------------------------------------------------------------------------------
+@functools.cache
+def _libmujoco() -> ctypes.CDLL:
+    lib = ctypes.CDLL(str(native_build.mujoco_library()))  # the bindings' own, already loaded
+    lib.mjp_getPlugin.restype = ctypes.c_void_p
+    lib.mjp_getPlugin.argtypes = [ctypes.c_char_p, ctypes.POINTER(ctypes.c_int)]
+    return lib
+
+
+def plugin_slot() -> int:
+    """MuJoCo's registration slot of ``srm.hysteresis`` (``mjModel.plugin`` entries), -1 if none."""
+    try:
+        lib = _libmujoco()
+    except (native_build.BuildError, OSError):
+        return -1
+    slot = ctypes.c_int(-1)
+    found = lib.mjp_getPlugin(PLUGIN_NAME.encode(), ctypes.byref(slot))
+    return slot.value if found else -1
+
+
+def is_loaded() -> bool:
+    """Whether ``srm.hysteresis`` is registered with MuJoCo in this process."""
+    return plugin_slot() >= 0
+
+
+def load() -> bool:
+    """Build (if needed) and register the plugin; call before compiling a model that uses it.
+
+    Returns True when the plugin is registered. Where it cannot be (no compiler, no mujoco
+    library, a failed build, or ``SRM_NATIVE_PLUGIN=0``) returns False and warns once, so the
+    caller falls back to the Python element. Also the ``mujoco.plugins`` entry point.
+    """
+    if is_loaded():
+        return True
+    if _state["failure"] is not None:
+        return False
+    if os.environ.get(DISABLE_ENV, "1").strip() == "0":
+        reason = f"disabled by {DISABLE_ENV}=0"
+    else:
+        try:
+            library = native_build.build()
+            mujoco.mj_loadPluginLibrary(str(library))
+            if is_loaded():
+                _state["library"] = str(library)
+                return True
+            reason = f"{library} loaded but registered no plugin {PLUGIN_NAME!r}"
+        except (native_build.BuildError, OSError, mujoco.FatalError) as exc:
+            reason = str(exc)
+    _state["failure"] = reason
+    warnings.warn(
+        f"native hysteresis plugin {PLUGIN_NAME!r} unavailable ({reason}); "
+        "falling back to the Python element of twin.hysteresis",
+        RuntimeWarning,
+        stacklevel=2,
+    )
+    return False
+
+
+def library_path() -> str | None:
+    """The plugin library this process loaded, or None."""
+    return _state["library"]
+
+
+def unavailable_reason() -> str | None:
+    """Why ``load()`` failed in this process, or None (not tried, or loaded)."""
+    return _state["failure"]
+
+
+# --- declaring and reading --------------------------------------------------------------------
+def _format_config(type_name: str, joint_names: Sequence[str], rows: np.ndarray) -> dict[str, str]:
+    rows = np.asarray(rows, dtype=float)
+    make_element(type_name, rows)  # the Python element's checks, with its messages
+    names = [str(n) for n in joint_names]
+    if len(names) != rows.shape[0]:
+        raise ValueError(
+            f"joint_names has {len(names)} names for {rows.shape[0]} parameter rows, "
+            "expected one row per joint"
+        )
+    if len(set(names)) != len(names) or any(not n or n.split() != [n] for n in names):
+        raise ValueError(f"joint_names = {names}: expected distinct names without whitespace")
+    return {
+        "type": type_name,
+        "joints": " ".join(names),
+        "params": " ".join(repr(float(x)) for x in rows.ravel()),  # exact round trip
+    }
+
+
+def _parse_config(config: dict[str, str]) -> Declaration:
+    missing = [k for k in ATTRIBUTES if not config.get(k, "").strip()]
+    if missing:
+        raise ValueError(f"{PLUGIN_NAME} declaration lacks config {missing}")
+    type_name = config["type"].strip()
+    names = config["joints"].split()
+    values = np.array([float(x) for x in config["params"].split()])
+    if values.size % len(names):
+        raise ValueError(
+            f"{PLUGIN_NAME}: params has {values.size} numbers for {len(names)} joints, "
+            "expected one row of equal length per joint"
+        )
+    rows = values.reshape(len(names), -1)
+    make_element(type_name, rows)
+    return Declaration(type_name, names, rows)
+
+
+def declare_plugin(
+    spec: mujoco.MjSpec,
+    type_name: str,
+    joint_names: Sequence[str],
+    rows: np.ndarray,
+    *,
+    instance: str = INSTANCE_NAME,
+    body: str | None = None,
+) -> mujoco.MjsPlugin:
+    """Declare the element in ``spec``: a plugin instance on ``body`` (default: the first joint's).
+
+    ``rows``: (njoint, nparam) parameter rows of ``type_name``, one per joint in ``joint_names``.
+    Compiling the spec then needs the plugin registered (``load()``).
+    """
+    config = _format_config(type_name, joint_names, rows)
+    if any(p.plugin_name == PLUGIN_NAME for p in spec.plugins):
+        raise ValueError(f"the spec already declares a {PLUGIN_NAME} instance")
+    for name in config["joints"].split():
+        if spec.joint(name) is None:
+            raise ValueError(f"joint_names: the spec has no joint {name!r}")
+    if body is None:
+        host = spec.joint(config["joints"].split()[0]).parent
+    else:
+        host = spec.body(body)
+        if host is None:
+            raise ValueError(f"body = {body!r}: the spec has no such body")
+    if host.plugin.active:
+        raise ValueError(f"body {host.name!r} already has a passive plugin")
+    spec.activate_plugin(PLUGIN_NAME)
+    plugin = spec.add_plugin(name=instance, plugin_name=PLUGIN_NAME)
+    plugin.config = config
+    host.plugin.name = instance
+    host.plugin.active = True
+    return plugin
+
+
+def _instances(spec: mujoco.MjSpec) -> list[mujoco.MjsPlugin]:
+    return [p for p in spec.plugins if p.plugin_name == PLUGIN_NAME]
+
+
+def strip_plugin(spec: mujoco.MjSpec) -> Declaration | None:
+    """Remove the element's instance and its body reference from ``spec``; return what it held.
+
+    The spec's plugin activation stays (MjSpec cannot drop it), so ``spec.to_xml()`` still names
+    the plugin; for plugin-free XML text use ``strip_plugin_xml``.
+    """
+    found = _instances(spec)
+    if not found:
+        return None
+    declaration = read_declaration(spec)
+    names = {p.name for p in found}
+    for body in spec.bodies:
+        ours = body.plugin.name in names or body.plugin.plugin_name == PLUGIN_NAME
+        if body.plugin.active and ours:
+            body.plugin.active = False
+            body.plugin.name = ""
+            body.plugin.plugin_name = ""
+    for p in found:
+        spec.delete(p)
+    return declaration
+
+
+def _model_config(model: mujoco.MjModel, i: int) -> dict[str, str]:
+    start = int(model.plugin_attradr[i])
+    end = int(model.plugin_attradr[i + 1]) if i + 1 < model.nplugin else int(model.npluginattr)
+    values = bytes(model.plugin_attr[start:end]).split(b"\0")
+    return {k: v.decode() for k, v in zip(ATTRIBUTES, values, strict=False)}
+
+
+def _model_instance(model: mujoco.MjModel) -> int:
+    slot = plugin_slot()
+    found = [i for i in range(model.nplugin) if slot >= 0 and model.plugin[i] == slot]
+    if len(found) > 1:
+        raise ValueError(f"the model has {len(found)} {PLUGIN_NAME} instances, expected one")
+    return found[0] if found else -1
+
+
+def _xml_instances(root: ET.Element) -> list[tuple[ET.Element, ET.Element, ET.Element]]:
+    """(extension, plugin, instance) elements of the element's declaration in an MJCF tree."""
+    out = []
+    for ext in root.iter("extension"):
+        for plugin in ext.findall("plugin"):
+            if plugin.get("plugin") == PLUGIN_NAME:
+                out.extend((ext, plugin, inst) for inst in plugin.findall("instance"))
+    return out
+
+
+def read_declaration(source: mujoco.MjModel | mujoco.MjSpec | str) -> Declaration | None:
+    """The element declared in a compiled model, a spec or MJCF text; None where there is none.
+
+    Returns ``(type_name, joint_names, rows)``: the inputs of ``declare_plugin`` and of
+    ``twin.hysteresis.make_element(type_name, rows)``. Reading XML text needs no plugin.
+    """
+    if isinstance(source, mujoco.MjModel):
+        i = _model_instance(source)
+        return None if i < 0 else _parse_config(_model_config(source, i))
+    if isinstance(source, mujoco.MjSpec):
+        found = _instances(source)
+        if len(found) > 1:
+            raise ValueError(f"the spec has {len(found)} {PLUGIN_NAME} instances, expected one")
+        return _parse_config(dict(found[0].config)) if found else None
+    if isinstance(source, str):
+        found = _xml_instances(ET.fromstring(source))
+        if len(found) > 1:
+            raise ValueError(f"the XML has {len(found)} {PLUGIN_NAME} instances, expected one")
+        if not found:
+            return None
+        inst = found[0][2]
+        return _parse_config({c.get("key", ""): c.get("value", "") for c in inst.iter("config")})
+    raise TypeError(
+        f"source: expected an MjModel, MjSpec or MJCF text, got {type(source).__name__}"
+    )
+
+
+def declare_plugin_xml(
+    xml: str,
+    type_name: str,
+    joint_names: Sequence[str],
+    rows: np.ndarray,
+    *,
+    instance: str = INSTANCE_NAME,
+    body: str | None = None,
+) -> str:
+    """``declare_plugin`` on MJCF text (no plugin needed): the same model, deterministic text.
+
+    Inserts the ``<extension>`` block before ``<worldbody>`` and ``<plugin instance=.../>`` as the
+    first child of ``body`` (default: the named body holding the first joint); the rest of the
+    text is kept as it is.
+    """
+    config = _format_config(type_name, joint_names, rows)
+    root = ET.fromstring(xml)
+    if _xml_instances(root):
+        raise ValueError(f"the XML already declares a {PLUGIN_NAME} instance")
+    joints = {j.get("name"): j for j in root.iter("joint")}
+    for name in config["joints"].split():
+        if name not in joints:
+            raise ValueError(f"joint_names: the XML has no joint {name!r}")
+    if body is None:
+        first = config["joints"].split()[0]
+        holder = next(b for b in root.iter("body") if joints[first] in list(b))
+        body = holder.get("name")
+        if not body:
+            raise ValueError(f"the body of joint {first!r} has no name: pass body=")
+    tag = re.search(rf'^([ \t]*)(<body\s[^>]*?\bname="{re.escape(body)}"[^>]*?(?<!/)>)', xml, re.M)
+    world = re.search(r"^([ \t]*)<worldbody\b", xml, re.M)
+    if tag is None or world is None:
+        raise ValueError(f"body = {body!r}: no opening <body name=...> tag or no <worldbody>")
+    ind = world.group(1)
+    lines = [
+        f"{ind}<extension>",
+        f"{ind}  <plugin plugin={quoteattr(PLUGIN_NAME)}>",
+        f"{ind}    <instance name={quoteattr(instance)}>",
+        *(
+            f"{ind}      <config key={quoteattr(k)} value={quoteattr(config[k])}/>"
+            for k in ATTRIBUTES
+        ),
+        f"{ind}    </instance>",
+        f"{ind}  </plugin>",
+        f"{ind}</extension>",
+        "",
+        "",
+    ]
+    reference = f"\n{tag.group(1)}  <plugin instance={quoteattr(instance)}/>"
+    # insert the later position first, so the earlier one's offset stays valid
+    cuts = sorted([(world.start(), "\n".join(lines)), (tag.end(), reference)], reverse=True)
+    for at, text in cuts:
+        xml = xml[:at] + text + xml[at:]
+    return xml
+
+
+def strip_plugin_xml(xml: str) -> str:
+    """MJCF text without the element's declaration and body references (parses without plugin)."""
+    root = ET.fromstring(xml)
+    found = _xml_instances(root)
+    names = {inst.get("name") for _, _, inst in found}
+    for parent in root.iter():
+        for child in list(parent):
+            if child.tag != "plugin" or parent.tag == "extension":
+                continue
+            if child.get("instance") in names or child.get("plugin") == PLUGIN_NAME:
+                parent.remove(child)
+    for ext in list(root.iter("extension")):
+        for plugin in ext.findall("plugin"):
+            if plugin.get("plugin") == PLUGIN_NAME:
+                ext.remove(plugin)
+    for ext in root.findall("extension"):
+        if len(ext) == 0:
+            root.remove(ext)
+    return ET.tostring(root, encoding="unicode")
+
+
+# --- state ------------------------------------------------------------------------------------
+def addresses(model: mujoco.MjModel, joint_names: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
+    """qpos and dof addresses of the named joints."""
+    ids = [model.joint(n).id for n in joint_names]
+    return model.jnt_qposadr[ids].copy(), model.jnt_dofadr[ids].copy()
+
+
+def state_view(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
+    """The element's state in ``data.plugin_state`` as a writable (njoint, nstate) view."""
+    i = _model_instance(model)
+    if i < 0:
+        raise ValueError(f"the model declares no {PLUGIN_NAME} instance")
+    njoint = len(_model_config(model, i)["joints"].split())
+    adr, num = int(model.plugin_stateadr[i]), int(model.plugin_statenum[i])
+    return data.plugin_state[adr : adr + num].reshape(njoint, num // njoint)
+
+
+def reset_state(model: mujoco.MjModel, data: mujoco.MjData) -> None:
+    """Virgin state (no hysteretic memory) at the current joint angles: the Python ``reset``.
+
+    ``mj_resetData`` already gives it at ``qpos0``; call this after writing ``qpos`` by hand (a
+    keyframe other than qpos0), else the jump counts as a joint increment at the next step.
+    """
+    declaration = read_declaration(model)
+    if declaration is None:
+        raise ValueError(f"the model declares no {PLUGIN_NAME} instance")
+    element = make_element(declaration.type_name, declaration.rows)
+    qposadr, _ = addresses(model, declaration.joint_names)
+    state_view(model, data)[...] = element.reset(data.qpos[qposadr])
+
+
+# --- measurement ------------------------------------------------------------------------------
+class Overhead(NamedTuple):
+    """Per-step wall times (us) and their ratios to a bare ``mj_step`` of the same chain."""
+
+    bare_us: float
+    plugin_us: float
+    python_us: float
+    plugin_ratio: float
+    python_ratio: float
+
+
+def measure_overhead(
+    bare: mujoco.MjSpec,
+    type_name: str,
+    joint_names: Sequence[str],
+    rows: np.ndarray,
+    *,
+    nstep: int = 2000,
+    repeat: int = 7,
+) -> Overhead:
+    """Time mj_step without the element, with the plugin, and with the Python element.
+
+    ``bare``: a spec without the element (left unchanged). Each variant runs ``repeat`` rounds of
+    ``nstep`` steps, interleaved; the best round counts, in the thread's CPU time (least disturbed
+    by other processes).
+    """
+    if not load():
+        raise RuntimeError(f"{PLUGIN_NAME} is not available, nothing to compare")
+    model_bare = bare.compile()
+    with_plugin = bare.copy()
+    declare_plugin(with_plugin, type_name, joint_names, rows)
+    model_plugin = with_plugin.compile()
+    element = make_element(type_name, np.asarray(rows, dtype=float))
+    qposadr, dofadr = addresses(model_bare, joint_names)
+
+    def run_bare(m: mujoco.MjModel, d: mujoco.MjData) -> None:
+        for _ in range(nstep):
+            mujoco.mj_step(m, d)
+
+    def run_python(m: mujoco.MjModel, d: mujoco.MjData) -> None:
+        state = element.reset(d.qpos[qposadr])
+        for _ in range(nstep):
+            q = d.qpos[qposadr]
+            element.advance(state, q)
+            d.qfrc_applied[dofadr] = element.compute(state, q, d.qvel[dofadr])
+            mujoco.mj_step(m, d)
+
+    variants = {
+        "bare": (model_bare, run_bare),
+        "plugin": (model_plugin, run_bare),
+        "python": (model_bare, run_python),
+    }
+    best = dict.fromkeys(variants, float("inf"))
+    for _ in range(repeat):
+        for key, (m, run) in variants.items():
+            d = mujoco.MjData(m)
+            start = time.thread_time()
+            run(m, d)
+            best[key] = min(best[key], (time.thread_time() - start) / nstep * 1e6)
+    return Overhead(
+        bare_us=best["bare"],
+        plugin_us=best["plugin"],
+        python_us=best["python"],
+        plugin_ratio=best["plugin"] / best["bare"],
+        python_ratio=best["python"] / best["bare"],
+    )
+
+
+# --- command line -----------------------------------------------------------------------------
+def main(argv: list[str] | None = None) -> int:
+    """``python -m twin.plugin build`` prints the library; ``view FILE`` opens the viewer on it."""
+    parser = argparse.ArgumentParser(prog="python -m twin.plugin", description=main.__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    sub.add_parser("build", help="build and load the plugin, print the library path")
+    view = sub.add_parser("view", help="open the MuJoCo viewer on an MJCF that uses the plugin")
+    view.add_argument("mjcf", help="path to the MJCF file, e.g. models/scene.xml")
+    args = parser.parse_args(argv)
+    if not load():
+        return 1
+    if args.command == "build":
+        print(library_path() or "(registered before this call)")
+        return 0
+    import mujoco.viewer  # needs a display: imported for this command only
+
+    mujoco.viewer.launch_from_path(os.path.expanduser(args.mjcf))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
