@@ -132,34 +132,29 @@ def _series(name: str, value: Any, n: int, *, finite: bool = False) -> np.ndarra
     return a
 
 
-def _modes(
-    mode: Any, n: int, mode_names: Sequence[str] | None
-) -> tuple[np.ndarray, list[str], list[str]]:
-    """(codes (T,), label per sample, labels in code order) from ints or strings."""
+def _modes(mode: Any, n: int, mode_names: Sequence[str] | None) -> tuple[np.ndarray, list[str]]:
+    """(integer code per sample (T,), label per sample) from integer or string modes."""
     m = np.asarray(mode)
     if m.shape != (n,):
         raise ValueError(f"mode must have shape (T,) = ({n},), got {m.shape}")
     if m.dtype.kind in "iub":
         codes = m.astype(np.int64)
-        if mode_names is not None:
-            if codes.min() < 0 or codes.max() >= len(mode_names):
-                raise ValueError(
-                    f"mode codes must lie in [0, {len(mode_names) - 1}] for mode_names="
-                    f"{list(mode_names)}, got [{codes.min()}, {codes.max()}]"
-                )
-            labels = list(mode_names)
-        else:
-            labels = [str(i) for i in range(int(codes.max()) + 1)] if codes.min() >= 0 else []
-        per_sample = [labels[c] if labels else str(c) for c in codes]
-        return codes, per_sample, labels
+        if mode_names is None:
+            return codes, [str(c) for c in codes.tolist()]
+        if codes.min() < 0 or codes.max() >= len(mode_names):
+            raise ValueError(
+                f"mode codes must lie in [0, {len(mode_names) - 1}] for mode_names="
+                f"{list(mode_names)}, got [{codes.min()}, {codes.max()}]"
+            )
+        return codes, [mode_names[c] for c in codes.tolist()]
     if m.dtype.kind in "US":
-        per_sample = [str(s) for s in m]
-        labels = list(mode_names) if mode_names is not None else sorted(set(per_sample))
-        unknown = sorted(set(per_sample) - set(labels))
+        labels = [str(s) for s in m]
+        names = list(mode_names) if mode_names is not None else sorted(set(labels))
+        unknown = sorted(set(labels) - set(names))
         if unknown:
-            raise ValueError(f"mode labels {unknown} are not in mode_names={labels}")
-        index = {s: i for i, s in enumerate(labels)}
-        return np.array([index[s] for s in per_sample], dtype=np.int64), per_sample, labels
+            raise ValueError(f"mode labels {unknown} are not in mode_names={names}")
+        index = {s: i for i, s in enumerate(names)}
+        return np.array([index[s] for s in labels], dtype=np.int64), labels
     raise ValueError(f"mode must hold integers or strings, got dtype {m.dtype}")
 
 
@@ -494,7 +489,7 @@ def write_recording(
     pressures = np.asarray(pressures, dtype=float)
     if pressures.shape != (n, 3):
         raise ValueError(f"pressures must have shape (T, 3) = ({n}, 3), got {pressures.shape}")
-    codes, labels, _ = _modes(mode, n, mode_names)
+    codes, labels = _modes(mode, n, mode_names)
     run = _Run(
         t=t,
         qpos=qpos,
