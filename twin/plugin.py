@@ -359,6 +359,31 @@ def strip_plugin_xml(xml: str) -> str:
     return ET.tostring(root, encoding="unicode")
 
 
+class Compiled(NamedTuple):
+    """A model compiled from MJCF text, with or without the plugin in it."""
+
+    model: mujoco.MjModel
+    declaration: Declaration | None  # the element the XML declares (None: no hysteresis)
+    native: bool  # True: the plugin is in the model; False: step the Python element beside it
+
+
+def compile_xml(xml: str, *, native: bool | None = None) -> Compiled:
+    """Compile MJCF text that may declare the element: natively where the plugin loads, else
+    stripped of it, with the declaration for the Python element.
+
+    ``native``: None uses the plugin when it loads (warning once when not), False never (the
+    Python element's path), True requires it (RuntimeError when it cannot load).
+    """
+    declaration = read_declaration(xml)
+    if declaration is None:
+        return Compiled(mujoco.MjModel.from_xml_string(xml), None, False)
+    use = native is not False and load()
+    if native is True and not use:
+        raise RuntimeError(f"native = True, but {PLUGIN_NAME} is unavailable: {_state['failure']}")
+    text = xml if use else strip_plugin_xml(xml)
+    return Compiled(mujoco.MjModel.from_xml_string(text), declaration, use)
+
+
 # --- state ------------------------------------------------------------------------------------
 def addresses(model: mujoco.MjModel, joint_names: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
     """qpos and dof addresses of the named joints."""

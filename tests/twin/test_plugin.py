@@ -400,6 +400,22 @@ def test_declaration_round_trips_through_spec_model_and_xml(native):
     assert np.array_equal(np.array(q["stripped"]), np.array(q["bare"]))
 
 
+def test_compile_xml_picks_the_path(native):
+    type_name, rows = CASES["bouc_wen"]
+    bare = chain_spec()
+    bare.compile()
+    xml = plugin.declare_plugin_xml(bare.to_xml(), type_name, joint_names(), rows)
+    on = plugin.compile_xml(xml)
+    off = plugin.compile_xml(xml, native=False)
+    assert on.native and on.model.nplugin == 1
+    assert not off.native and off.model.nplugin == 0
+    for compiled in (on, off):
+        assert compiled.declaration.type_name == type_name
+        assert np.array_equal(compiled.declaration.rows, rows)
+    plain = plugin.compile_xml(bare.to_xml())
+    assert plain.declaration is None and not plain.native
+
+
 def test_declare_rejects_inconsistent_input():
     spec = chain_spec()
     rows = CASES["bouc_wen"][1]
