@@ -93,9 +93,11 @@ def run_scheme(
     estimators: dict[str, Estimator],
     *,
     seed: int,
-) -> ClosedLoopResult:
+    plant_cls: type[TwinPlant] = TwinPlant,
+) -> tuple[ClosedLoopResult, TwinPlant]:
+    """One closed-loop run on a fresh twin; returns the result and the plant (for recordings)."""
     twin = Twin(params, seed=seed)
-    plant = TwinPlant(twin)
+    plant = plant_cls(twin)
     controller = make_controller(
         scheme,
         plant_model,
@@ -104,7 +106,7 @@ def run_scheme(
         estimators=estimators,
         reference=reference,
     )
-    return run_closed_loop(plant, controller, reference)
+    return run_closed_loop(plant, controller, reference), plant
 
 
 def rmse_row(result: ClosedLoopResult) -> dict[str, float]:
@@ -230,12 +232,26 @@ def run_tracking(
     cfg = TrackConfig(control_rate=rate, quick=quick, seed=seed)
     reference = cfg.reference()
     estimators = load_estimators(out_dir)
+    from experiments.record import RecordingPlant, record_run
+
     runs: dict[str, dict[str, ClosedLoopResult]] = {}
+    recorded = None
     jobs = [(key, ki, s) for key, ki, schemes in RUNS for s in schemes]
     for key, ki, scheme in tqdm(jobs, desc="track", unit="run"):
-        runs.setdefault(key, {})[scheme] = run_scheme(
-            params, plant, scheme, ki, reference, estimators, seed=seed
+        keep = record and key == "ki_4" and scheme == "multi_modal"
+        result, loop_plant = run_scheme(
+            params,
+            plant,
+            scheme,
+            ki,
+            reference,
+            estimators,
+            seed=seed,
+            plant_cls=RecordingPlant if keep else TwinPlant,
         )
+        runs.setdefault(key, {})[scheme] = result
+        if keep:
+            recorded = (result, loop_plant)
     tables = {key: {s: rmse_row(r) for s, r in by.items()} for key, by in runs.items()}
     red = {
         f"multi_modal_vs_baseline_sine_{k}": reduction(
@@ -265,14 +281,14 @@ def run_tracking(
         },
     }
     figures.tracking_figures(out_dir, runs, reference)
-    if record:
-        from experiments.record import record_run
-
+    if recorded is not None:
+        result, loop_plant = recorded
         record_run(
             out_dir / "recording.rrd",
-            result=runs["ki_4"]["multi_modal"],
-            params=params,
-            seed=seed,
+            model=loop_plant.twin.model,
+            result=result,
+            history=loop_plant.history(),
+            gamma=loop_plant.gamma,
             reference=reference,
         )
     results["config"]["wall_s"] = time.perf_counter() - t0
