@@ -7,93 +7,93 @@
 
   <size nkey="1"/>
 
-  <statistic extent="0.12" center="0.03 0 0.15"/>
+  <statistic extent="0.2" center="0.05 0 0.15"/>
 
   <worldbody>
     <body name="base" pos="0 0 0.15">
       <geom name="clamp" size="0.004 0.0112 0.0112" pos="-0.004 0 0" type="box" contype="0" conaffinity="0" rgba="0.3 0.3 0.35 1" density="0"/>
-      <geom name="root_half" size="0.008 0.00075" pos="0.00075 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.78 0.62 1" density="0"/>
-      <body name="link_1" pos="0.0015 0 0">
-        <inertial pos="0.0015 0 0" mass="0.000514714" diaginertia="1.66054e-08 8.68876e-09 8.68876e-09"/>
+      <geom name="root_half" size="0.008 0.00125" pos="0.00125 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.78 0.62 1" density="0"/>
+      <body name="link_1" pos="0.0025 0 0">
+        <inertial pos="0.0025 0 0" mass="0.000857856" diaginertia="2.76757e-08 1.56251e-08 1.56251e-08"/>
         <joint name="bend_1" stiffness="0.258652 0.155191 10.3461" damping="0.000121348" axis="0 -1 0"/>
-        <geom name="link_1_geom" size="0.008 0.0015" pos="0.0015 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.78 0.62 1" density="0"/>
-        <body name="link_2" pos="0.003 0 0">
-          <inertial pos="0.0015 0 0" mass="0.000514714" diaginertia="1.66054e-08 8.68876e-09 8.68876e-09"/>
+        <geom name="link_1_geom" size="0.008 0.0025" pos="0.0025 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.78 0.62 1" density="0"/>
+        <body name="link_2" pos="0.005 0 0">
+          <inertial pos="0.0025 0 0" mass="0.000857856" diaginertia="2.76757e-08 1.56251e-08 1.56251e-08"/>
           <joint name="bend_2" stiffness="0.258652 0.155191 10.3461" damping="0.000121348" axis="0 -1 0"/>
-          <geom name="link_2_geom" size="0.008 0.0015" pos="0.0015 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.78 0.62 1" density="0"/>
-          <body name="link_3" pos="0.003 0 0">
-            <inertial pos="0.0015 0 0" mass="0.000514714" diaginertia="1.66054e-08 8.68876e-09 8.68876e-09"/>
+          <geom name="link_2_geom" size="0.008 0.0025" pos="0.0025 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.78 0.62 1" density="0"/>
+          <body name="link_3" pos="0.005 0 0">
+            <inertial pos="0.0025 0 0" mass="0.000857856" diaginertia="2.76757e-08 1.56251e-08 1.56251e-08"/>
             <joint name="bend_3" stiffness="0.258652 0.155191 10.3461" damping="0.000121348" axis="0 -1 0"/>
-            <geom name="link_3_geom" size="0.008 0.0015" pos="0.0015 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.78 0.62 1" density="0"/>
-            <body name="link_4" pos="0.003 0 0">
-              <inertial pos="0.0015 0 0" mass="0.000514714" diaginertia="1.66054e-08 8.68876e-09 8.68876e-09"/>
+            <geom name="link_3_geom" size="0.008 0.0025" pos="0.0025 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.78 0.62 1" density="0"/>
+            <body name="link_4" pos="0.005 0 0">
+              <inertial pos="0.0025 0 0" mass="0.000857856" diaginertia="2.76757e-08 1.56251e-08 1.56251e-08"/>
               <joint name="bend_4" stiffness="0.258652 0.155191 10.3461" damping="0.000121348" axis="0 -1 0"/>
-              <geom name="link_4_geom" size="0.008 0.0015" pos="0.0015 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.78 0.62 1" density="0"/>
-              <body name="link_5" pos="0.003 0 0">
-                <inertial pos="0.0015 0 0" mass="0.000514714" diaginertia="1.66054e-08 8.68876e-09 8.68876e-09"/>
+              <geom name="link_4_geom" size="0.008 0.0025" pos="0.0025 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.78 0.62 1" density="0"/>
+              <body name="link_5" pos="0.005 0 0">
+                <inertial pos="0.0025 0 0" mass="0.000857856" diaginertia="2.76757e-08 1.56251e-08 1.56251e-08"/>
                 <joint name="bend_5" stiffness="0.258652 0.155191 10.3461" damping="0.000121348" axis="0 -1 0"/>
-                <geom name="link_5_geom" size="0.008 0.0015" pos="0.0015 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.78 0.62 1" density="0"/>
-                <body name="link_6" pos="0.003 0 0">
-                  <inertial pos="0.0015 0 0" mass="0.000514714" diaginertia="1.66054e-08 8.68876e-09 8.68876e-09"/>
+                <geom name="link_5_geom" size="0.008 0.0025" pos="0.0025 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.78 0.62 1" density="0"/>
+                <body name="link_6" pos="0.005 0 0">
+                  <inertial pos="0.0025 0 0" mass="0.000857856" diaginertia="2.76757e-08 1.56251e-08 1.56251e-08"/>
                   <joint name="bend_6" stiffness="0.258652 0.155191 10.3461" damping="0.000121348" axis="0 -1 0"/>
-                  <geom name="link_6_geom" size="0.008 0.0015" pos="0.0015 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.78 0.62 1" density="0"/>
-                  <body name="link_7" pos="0.003 0 0">
-                    <inertial pos="0.0015 0 0" mass="0.000514714" diaginertia="1.66054e-08 8.68876e-09 8.68876e-09"/>
+                  <geom name="link_6_geom" size="0.008 0.0025" pos="0.0025 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.78 0.62 1" density="0"/>
+                  <body name="link_7" pos="0.005 0 0">
+                    <inertial pos="0.0025 0 0" mass="0.000857856" diaginertia="2.76757e-08 1.56251e-08 1.56251e-08"/>
                     <joint name="bend_7" stiffness="0.258652 0.155191 10.3461" damping="0.000121348" axis="0 -1 0"/>
-                    <geom name="link_7_geom" size="0.008 0.0015" pos="0.0015 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.78 0.62 1" density="0"/>
-                    <body name="link_8" pos="0.003 0 0">
-                      <inertial pos="0.0015 0 0" mass="0.000514714" diaginertia="1.66054e-08 8.68876e-09 8.68876e-09"/>
+                    <geom name="link_7_geom" size="0.008 0.0025" pos="0.0025 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.78 0.62 1" density="0"/>
+                    <body name="link_8" pos="0.005 0 0">
+                      <inertial pos="0.0025 0 0" mass="0.000857856" diaginertia="2.76757e-08 1.56251e-08 1.56251e-08"/>
                       <joint name="bend_8" stiffness="0.258652 0.155191 10.3461" damping="0.000121348" axis="0 -1 0"/>
-                      <geom name="link_8_geom" size="0.008 0.0015" pos="0.0015 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.78 0.62 1" density="0"/>
-                      <body name="link_9" pos="0.003 0 0">
-                        <inertial pos="0.0015 0 0" mass="0.000514714" diaginertia="1.66054e-08 8.68876e-09 8.68876e-09"/>
+                      <geom name="link_8_geom" size="0.008 0.0025" pos="0.0025 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.78 0.62 1" density="0"/>
+                      <body name="link_9" pos="0.005 0 0">
+                        <inertial pos="0.0025 0 0" mass="0.000857856" diaginertia="2.76757e-08 1.56251e-08 1.56251e-08"/>
                         <joint name="bend_9" stiffness="0.258652 0.155191 10.3461" damping="0.000121348" axis="0 -1 0"/>
-                        <geom name="link_9_geom" size="0.008 0.0015" pos="0.0015 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.78 0.62 1" density="0"/>
-                        <body name="link_10" pos="0.003 0 0">
-                          <inertial pos="0.0015 0 0" mass="0.000514714" diaginertia="1.66054e-08 8.68876e-09 8.68876e-09"/>
+                        <geom name="link_9_geom" size="0.008 0.0025" pos="0.0025 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.78 0.62 1" density="0"/>
+                        <body name="link_10" pos="0.005 0 0">
+                          <inertial pos="0.0025 0 0" mass="0.000857856" diaginertia="2.76757e-08 1.56251e-08 1.56251e-08"/>
                           <joint name="bend_10" stiffness="0.258652 0.155191 10.3461" damping="0.000121348" axis="0 -1 0"/>
-                          <geom name="link_10_geom" size="0.008 0.0015" pos="0.0015 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.78 0.62 1" density="0"/>
-                          <body name="link_11" pos="0.003 0 0">
-                            <inertial pos="0.0015 0 0" mass="0.000514714" diaginertia="1.66054e-08 8.68876e-09 8.68876e-09"/>
+                          <geom name="link_10_geom" size="0.008 0.0025" pos="0.0025 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.78 0.62 1" density="0"/>
+                          <body name="link_11" pos="0.005 0 0">
+                            <inertial pos="0.0025 0 0" mass="0.000857856" diaginertia="2.76757e-08 1.56251e-08 1.56251e-08"/>
                             <joint name="bend_11" stiffness="0.258652 0.155191 10.3461" damping="0.000121348" axis="0 -1 0"/>
-                            <geom name="link_11_geom" size="0.008 0.0015" pos="0.0015 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.78 0.62 1" density="0"/>
-                            <body name="link_12" pos="0.003 0 0">
-                              <inertial pos="0.0015 0 0" mass="0.000514714" diaginertia="1.66054e-08 8.68876e-09 8.68876e-09"/>
+                            <geom name="link_11_geom" size="0.008 0.0025" pos="0.0025 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.78 0.62 1" density="0"/>
+                            <body name="link_12" pos="0.005 0 0">
+                              <inertial pos="0.0025 0 0" mass="0.000857856" diaginertia="2.76757e-08 1.56251e-08 1.56251e-08"/>
                               <joint name="bend_12" stiffness="0.258652 0.155191 10.3461" damping="0.000121348" axis="0 -1 0"/>
-                              <geom name="link_12_geom" size="0.008 0.0015" pos="0.0015 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.78 0.62 1" density="0"/>
-                              <body name="link_13" pos="0.003 0 0">
-                                <inertial pos="0.0015 0 0" mass="0.000514714" diaginertia="1.66054e-08 8.68876e-09 8.68876e-09"/>
+                              <geom name="link_12_geom" size="0.008 0.0025" pos="0.0025 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.78 0.62 1" density="0"/>
+                              <body name="link_13" pos="0.005 0 0">
+                                <inertial pos="0.0025 0 0" mass="0.000857856" diaginertia="2.76757e-08 1.56251e-08 1.56251e-08"/>
                                 <joint name="bend_13" stiffness="0.258652 0.155191 10.3461" damping="0.000121348" axis="0 -1 0"/>
-                                <geom name="link_13_geom" size="0.008 0.0015" pos="0.0015 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.78 0.62 1" density="0"/>
-                                <body name="link_14" pos="0.003 0 0">
-                                  <inertial pos="0.0015 0 0" mass="0.000514714" diaginertia="1.66054e-08 8.68876e-09 8.68876e-09"/>
+                                <geom name="link_13_geom" size="0.008 0.0025" pos="0.0025 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.78 0.62 1" density="0"/>
+                                <body name="link_14" pos="0.005 0 0">
+                                  <inertial pos="0.0025 0 0" mass="0.000857856" diaginertia="2.76757e-08 1.56251e-08 1.56251e-08"/>
                                   <joint name="bend_14" stiffness="0.258652 0.155191 10.3461" damping="0.000121348" axis="0 -1 0"/>
-                                  <geom name="link_14_geom" size="0.008 0.0015" pos="0.0015 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.78 0.62 1" density="0"/>
-                                  <body name="link_15" pos="0.003 0 0">
-                                    <inertial pos="0.0015 0 0" mass="0.000514714" diaginertia="1.66054e-08 8.68876e-09 8.68876e-09"/>
+                                  <geom name="link_14_geom" size="0.008 0.0025" pos="0.0025 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.78 0.62 1" density="0"/>
+                                  <body name="link_15" pos="0.005 0 0">
+                                    <inertial pos="0.0025 0 0" mass="0.000857856" diaginertia="2.76757e-08 1.56251e-08 1.56251e-08"/>
                                     <joint name="bend_15" stiffness="0.258652 0.155191 10.3461" damping="0.000121348" axis="0 -1 0"/>
-                                    <geom name="link_15_geom" size="0.008 0.0015" pos="0.0015 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.78 0.62 1" density="0"/>
-                                    <body name="link_16" pos="0.003 0 0">
-                                      <inertial pos="0.0015 0 0" mass="0.000514714" diaginertia="1.66054e-08 8.68876e-09 8.68876e-09"/>
+                                    <geom name="link_15_geom" size="0.008 0.0025" pos="0.0025 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.78 0.62 1" density="0"/>
+                                    <body name="link_16" pos="0.005 0 0">
+                                      <inertial pos="0.0025 0 0" mass="0.000857856" diaginertia="2.76757e-08 1.56251e-08 1.56251e-08"/>
                                       <joint name="bend_16" stiffness="0.258652 0.155191 10.3461" damping="0.000121348" axis="0 -1 0"/>
-                                      <geom name="link_16_geom" size="0.008 0.0015" pos="0.0015 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.78 0.62 1" density="0"/>
-                                      <body name="link_17" pos="0.003 0 0">
-                                        <inertial pos="0.0015 0 0" mass="0.000514714" diaginertia="1.66054e-08 8.68876e-09 8.68876e-09"/>
+                                      <geom name="link_16_geom" size="0.008 0.0025" pos="0.0025 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.78 0.62 1" density="0"/>
+                                      <body name="link_17" pos="0.005 0 0">
+                                        <inertial pos="0.0025 0 0" mass="0.000857856" diaginertia="2.76757e-08 1.56251e-08 1.56251e-08"/>
                                         <joint name="bend_17" stiffness="0.258652 0.155191 10.3461" damping="0.000121348" axis="0 -1 0"/>
-                                        <geom name="link_17_geom" size="0.008 0.0015" pos="0.0015 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.78 0.62 1" density="0"/>
-                                        <body name="link_18" pos="0.003 0 0">
-                                          <inertial pos="0.0015 0 0" mass="0.000514714" diaginertia="1.66054e-08 8.68876e-09 8.68876e-09"/>
+                                        <geom name="link_17_geom" size="0.008 0.0025" pos="0.0025 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.78 0.62 1" density="0"/>
+                                        <body name="link_18" pos="0.005 0 0">
+                                          <inertial pos="0.0025 0 0" mass="0.000857856" diaginertia="2.76757e-08 1.56251e-08 1.56251e-08"/>
                                           <joint name="bend_18" stiffness="0.258652 0.155191 10.3461" damping="0.000121348" axis="0 -1 0"/>
-                                          <geom name="link_18_geom" size="0.008 0.0015" pos="0.0015 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.78 0.62 1" density="0"/>
-                                          <body name="link_19" pos="0.003 0 0">
-                                            <inertial pos="0.0015 0 0" mass="0.000514714" diaginertia="1.66054e-08 8.68876e-09 8.68876e-09"/>
+                                          <geom name="link_18_geom" size="0.008 0.0025" pos="0.0025 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.78 0.62 1" density="0"/>
+                                          <body name="link_19" pos="0.005 0 0">
+                                            <inertial pos="0.0025 0 0" mass="0.000857856" diaginertia="2.76757e-08 1.56251e-08 1.56251e-08"/>
                                             <joint name="bend_19" stiffness="0.258652 0.155191 10.3461" damping="0.000121348" axis="0 -1 0"/>
-                                            <geom name="link_19_geom" size="0.008 0.0015" pos="0.0015 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.78 0.62 1" density="0"/>
-                                            <body name="link_20" pos="0.003 0 0">
-                                              <inertial pos="0.00075 0 0" mass="0.000257357" diaginertia="8.30272e-09 4.19962e-09 4.19962e-09"/>
+                                            <geom name="link_19_geom" size="0.008 0.0025" pos="0.0025 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.78 0.62 1" density="0"/>
+                                            <body name="link_20" pos="0.005 0 0">
+                                              <inertial pos="0.00125 0 0" mass="0.000428928" diaginertia="1.38379e-08 7.14234e-09 7.14234e-09"/>
                                               <joint name="bend_20" stiffness="0.258652 0.155191 10.3461" damping="0.000121348" axis="0 -1 0"/>
-                                              <geom name="link_20_geom" size="0.008 0.00075" pos="0.00075 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.78 0.62 1" density="0"/>
-                                              <site name="tip" size="0.002" pos="0.0015 0 0"/>
+                                              <geom name="link_20_geom" size="0.008 0.00125" pos="0.00125 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.78 0.62 1" density="0"/>
+                                              <site name="tip" size="0.002" pos="0.0025 0 0"/>
                                             </body>
                                           </body>
                                         </body>
@@ -187,9 +187,9 @@
   </tendon>
 
   <actuator>
-    <general name="pressure_0" tendon="group_0" ctrlrange="0 3" ctrllimited="true" dyntype="filterexact" dynprm="0.05" gainprm="0.00746442"/>
-    <general name="pressure_1" tendon="group_1" ctrlrange="0 3" ctrllimited="true" dyntype="filterexact" dynprm="0.05" gainprm="0.00746442"/>
-    <general name="pressure_2" tendon="group_2" ctrlrange="0 3" ctrllimited="true" dyntype="filterexact" dynprm="0.05" gainprm="0.00746442"/>
+    <general name="pressure_0" tendon="group_0" ctrlrange="0 3" ctrllimited="true" dyntype="filterexact" dynprm="0.02" gainprm="0.00746442"/>
+    <general name="pressure_1" tendon="group_1" ctrlrange="0 3" ctrllimited="true" dyntype="filterexact" dynprm="0.02" gainprm="0.00746442"/>
+    <general name="pressure_2" tendon="group_2" ctrlrange="0 3" ctrllimited="true" dyntype="filterexact" dynprm="0.02" gainprm="0.00746442"/>
   </actuator>
 
   <sensor>
@@ -197,28 +197,28 @@
   </sensor>
 
   <custom>
-    <numeric name="srm_hysteresis:bend_1" size="11" data="0.129326 0.012 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
-    <numeric name="srm_hysteresis:bend_2" size="11" data="0.129326 0.012 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
-    <numeric name="srm_hysteresis:bend_3" size="11" data="0.129326 0.012 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
-    <numeric name="srm_hysteresis:bend_4" size="11" data="0.129326 0.012 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
-    <numeric name="srm_hysteresis:bend_5" size="11" data="0.129326 0.012 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
-    <numeric name="srm_hysteresis:bend_6" size="11" data="0.129326 0.012 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
-    <numeric name="srm_hysteresis:bend_7" size="11" data="0.129326 0.012 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
-    <numeric name="srm_hysteresis:bend_8" size="11" data="0.129326 0.012 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
-    <numeric name="srm_hysteresis:bend_9" size="11" data="0.129326 0.012 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
-    <numeric name="srm_hysteresis:bend_10" size="11" data="0.129326 0.012 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
-    <numeric name="srm_hysteresis:bend_11" size="11" data="0.129326 0.012 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
-    <numeric name="srm_hysteresis:bend_12" size="11" data="0.129326 0.012 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
-    <numeric name="srm_hysteresis:bend_13" size="11" data="0.129326 0.012 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
-    <numeric name="srm_hysteresis:bend_14" size="11" data="0.129326 0.012 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
-    <numeric name="srm_hysteresis:bend_15" size="11" data="0.129326 0.012 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
-    <numeric name="srm_hysteresis:bend_16" size="11" data="0.129326 0.012 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
-    <numeric name="srm_hysteresis:bend_17" size="11" data="0.129326 0.012 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
-    <numeric name="srm_hysteresis:bend_18" size="11" data="0.129326 0.012 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
-    <numeric name="srm_hysteresis:bend_19" size="11" data="0.129326 0.012 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
-    <numeric name="srm_hysteresis:bend_20" size="11" data="0.129326 0.012 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
+    <numeric name="srm_hysteresis:bend_1" size="11" data="0.064663 0.02 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
+    <numeric name="srm_hysteresis:bend_2" size="11" data="0.064663 0.02 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
+    <numeric name="srm_hysteresis:bend_3" size="11" data="0.064663 0.02 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
+    <numeric name="srm_hysteresis:bend_4" size="11" data="0.064663 0.02 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
+    <numeric name="srm_hysteresis:bend_5" size="11" data="0.064663 0.02 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
+    <numeric name="srm_hysteresis:bend_6" size="11" data="0.064663 0.02 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
+    <numeric name="srm_hysteresis:bend_7" size="11" data="0.064663 0.02 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
+    <numeric name="srm_hysteresis:bend_8" size="11" data="0.064663 0.02 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
+    <numeric name="srm_hysteresis:bend_9" size="11" data="0.064663 0.02 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
+    <numeric name="srm_hysteresis:bend_10" size="11" data="0.064663 0.02 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
+    <numeric name="srm_hysteresis:bend_11" size="11" data="0.064663 0.02 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
+    <numeric name="srm_hysteresis:bend_12" size="11" data="0.064663 0.02 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
+    <numeric name="srm_hysteresis:bend_13" size="11" data="0.064663 0.02 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
+    <numeric name="srm_hysteresis:bend_14" size="11" data="0.064663 0.02 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
+    <numeric name="srm_hysteresis:bend_15" size="11" data="0.064663 0.02 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
+    <numeric name="srm_hysteresis:bend_16" size="11" data="0.064663 0.02 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
+    <numeric name="srm_hysteresis:bend_17" size="11" data="0.064663 0.02 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
+    <numeric name="srm_hysteresis:bend_18" size="11" data="0.064663 0.02 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
+    <numeric name="srm_hysteresis:bend_19" size="11" data="0.064663 0.02 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
+    <numeric name="srm_hysteresis:bend_20" size="11" data="0.064663 0.02 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
     <text name="srm_hysteresis:type" data="bouc_wen"/>
-    <text name="srm:params_digest" data="b6f5152d5a28a2fc"/>
+    <text name="srm:params_digest" data="90b820111c3ca599"/>
   </custom>
 
   <keyframe>

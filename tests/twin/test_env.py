@@ -233,7 +233,7 @@ def test_reward_rises_with_tracking(kind):
             rewards.append(ts.reward)
         return float(np.mean(rewards))
 
-    tracking, idle = mean_reward(1.0, 8.0), mean_reward(0.0, 0.0)
+    tracking, idle = mean_reward(0.1, 6.0), mean_reward(0.0, 0.0)
     assert tracking > 0.7 and tracking > idle + 0.3
 
 

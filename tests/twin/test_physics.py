@@ -34,7 +34,7 @@ def test_pure_moment_tip_angle_matches_beam_theory():
     params = linear_params(sensor={"angle_noise": 0.0})
     twin = Twin(params)
     command = 1.5
-    settle(twin, command, 3.0)
+    settle(twin, command, 10.0)
     truth = twin.truth()
     moment = twin.gamma * command
     theory = moment * params.geometry.length / params.bending_stiffness
@@ -81,7 +81,7 @@ def test_first_bending_frequency_matches_euler_bernoulli_and_converges():
 def test_gravity_sag_matches_cantilever_theory():
     params = linear_params(mounting={"gravity": 9.81}, sensor={"angle_noise": 0.0})
     twin = Twin(params)
-    settle(twin, 0.0, 3.0)
+    settle(twin, 0.0, 10.0)
     w = params.mass_per_length * 9.81
     theory = -w * params.geometry.length**3 / (6 * params.bending_stiffness)
     assert twin.truth().x1 == pytest.approx(theory, rel=0.05)
