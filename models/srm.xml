@@ -9,11 +9,22 @@
 
   <statistic extent="0.2" center="0.05 0 0.15"/>
 
+  <extension>
+    <plugin plugin="srm.hysteresis">
+      <instance name="srm_hysteresis">
+        <config key="type" value="bouc_wen"/>
+        <config key="joints" value="bend_1 bend_2 bend_3 bend_4 bend_5 bend_6 bend_7 bend_8 bend_9 bend_10 bend_11 bend_12 bend_13 bend_14 bend_15 bend_16 bend_17 bend_18 bend_19 bend_20"/>
+        <config key="params" value="0.06466296176586724 0.02 1.0 1.0 0.5 0.5 0.0 0.0 0.1 0.05 0.0 0.06466296176586724 0.02 1.0 1.0 0.5 0.5 0.0 0.0 0.1 0.05 0.0 0.06466296176586724 0.02 1.0 1.0 0.5 0.5 0.0 0.0 0.1 0.05 0.0 0.06466296176586724 0.02 1.0 1.0 0.5 0.5 0.0 0.0 0.1 0.05 0.0 0.06466296176586724 0.02 1.0 1.0 0.5 0.5 0.0 0.0 0.1 0.05 0.0 0.06466296176586724 0.02 1.0 1.0 0.5 0.5 0.0 0.0 0.1 0.05 0.0 0.06466296176586724 0.02 1.0 1.0 0.5 0.5 0.0 0.0 0.1 0.05 0.0 0.06466296176586724 0.02 1.0 1.0 0.5 0.5 0.0 0.0 0.1 0.05 0.0 0.06466296176586724 0.02 1.0 1.0 0.5 0.5 0.0 0.0 0.1 0.05 0.0 0.06466296176586724 0.02 1.0 1.0 0.5 0.5 0.0 0.0 0.1 0.05 0.0 0.06466296176586724 0.02 1.0 1.0 0.5 0.5 0.0 0.0 0.1 0.05 0.0 0.06466296176586724 0.02 1.0 1.0 0.5 0.5 0.0 0.0 0.1 0.05 0.0 0.06466296176586724 0.02 1.0 1.0 0.5 0.5 0.0 0.0 0.1 0.05 0.0 0.06466296176586724 0.02 1.0 1.0 0.5 0.5 0.0 0.0 0.1 0.05 0.0 0.06466296176586724 0.02 1.0 1.0 0.5 0.5 0.0 0.0 0.1 0.05 0.0 0.06466296176586724 0.02 1.0 1.0 0.5 0.5 0.0 0.0 0.1 0.05 0.0 0.06466296176586724 0.02 1.0 1.0 0.5 0.5 0.0 0.0 0.1 0.05 0.0 0.06466296176586724 0.02 1.0 1.0 0.5 0.5 0.0 0.0 0.1 0.05 0.0 0.06466296176586724 0.02 1.0 1.0 0.5 0.5 0.0 0.0 0.1 0.05 0.0 0.06466296176586724 0.02 1.0 1.0 0.5 0.5 0.0 0.0 0.1 0.05 0.0"/>
+      </instance>
+    </plugin>
+  </extension>
+
   <worldbody>
     <body name="base" pos="0 0 0.15">
       <geom name="clamp" size="0.004 0.0112 0.0112" pos="-0.004 0 0" type="box" contype="0" conaffinity="0" rgba="0.3 0.3 0.35 1" density="0"/>
       <geom name="root_half" size="0.008 0.00125" pos="0.00125 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.78 0.62 1" density="0"/>
       <body name="link_1" pos="0.0025 0 0">
+        <plugin instance="srm_hysteresis"/>
         <inertial pos="0.0025 0 0" mass="0.000857856" diaginertia="2.76757e-08 1.56251e-08 1.56251e-08"/>
         <joint name="bend_1" stiffness="0.258652 0.155191 10.3461" damping="0.000121348" axis="0 -1 0"/>
         <geom name="link_1_geom" size="0.008 0.0025" pos="0.0025 0 0" quat="0.707107 0 -0.707107 0" type="cylinder" contype="0" conaffinity="0" rgba="0.55 0.78 0.62 1" density="0"/>
@@ -197,27 +208,6 @@
   </sensor>
 
   <custom>
-    <numeric name="srm_hysteresis:bend_1" size="11" data="0.064663 0.02 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
-    <numeric name="srm_hysteresis:bend_2" size="11" data="0.064663 0.02 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
-    <numeric name="srm_hysteresis:bend_3" size="11" data="0.064663 0.02 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
-    <numeric name="srm_hysteresis:bend_4" size="11" data="0.064663 0.02 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
-    <numeric name="srm_hysteresis:bend_5" size="11" data="0.064663 0.02 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
-    <numeric name="srm_hysteresis:bend_6" size="11" data="0.064663 0.02 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
-    <numeric name="srm_hysteresis:bend_7" size="11" data="0.064663 0.02 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
-    <numeric name="srm_hysteresis:bend_8" size="11" data="0.064663 0.02 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
-    <numeric name="srm_hysteresis:bend_9" size="11" data="0.064663 0.02 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
-    <numeric name="srm_hysteresis:bend_10" size="11" data="0.064663 0.02 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
-    <numeric name="srm_hysteresis:bend_11" size="11" data="0.064663 0.02 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
-    <numeric name="srm_hysteresis:bend_12" size="11" data="0.064663 0.02 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
-    <numeric name="srm_hysteresis:bend_13" size="11" data="0.064663 0.02 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
-    <numeric name="srm_hysteresis:bend_14" size="11" data="0.064663 0.02 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
-    <numeric name="srm_hysteresis:bend_15" size="11" data="0.064663 0.02 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
-    <numeric name="srm_hysteresis:bend_16" size="11" data="0.064663 0.02 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
-    <numeric name="srm_hysteresis:bend_17" size="11" data="0.064663 0.02 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
-    <numeric name="srm_hysteresis:bend_18" size="11" data="0.064663 0.02 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
-    <numeric name="srm_hysteresis:bend_19" size="11" data="0.064663 0.02 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
-    <numeric name="srm_hysteresis:bend_20" size="11" data="0.064663 0.02 1 1 0.5 0.5 0 0 0.1 0.05 0"/>
-    <text name="srm_hysteresis:type" data="bouc_wen"/>
     <text name="srm:params_digest" data="90b820111c3ca599"/>
   </custom>
 

@@ -16,7 +16,7 @@ import mujoco.batch
 import numpy as np
 
 from twin import hysteresis, names
-from twin.mjcf import build_model
+from twin.mjcf import compile_twin
 from twin.params import SRMParams, load_params
 from twin.pneumatics import GROUP_PROJECTIONS, command_to_pressures
 from twin.sensors import EMSensor, tip_angle_from_axis
@@ -35,6 +35,7 @@ class BatchTwin:
         *,
         seeds: Sequence[int],
         nthread: int = 0,
+        native: bool | None = None,
     ) -> None:
         seeds = [int(s) for s in seeds]
         if not seeds:
@@ -65,16 +66,23 @@ class BatchTwin:
         self.params = plist
         self.nsim = nsim
         self.seeds = seeds
-        models = [build_model(p) for p in ([p0] if shared else plist)]
+        compiled = [compile_twin(p, native=native) for p in ([p0] if shared else plist)]
+        models = [c.model for c in compiled]
+        # Natively the plugin steps inside mujoco.batch (its state rides in the state rows);
+        # otherwise the Python element runs between one-step batch calls.
+        self.native = compiled[0].native
         self.model = models[0]
         self.batch = mujoco.batch.Batch(self.model, nsim, nthread=nthread)
         if not shared:
             self.batch.set_models(models)
         self._models = models
-        element, dofs = hysteresis.from_model(self.model)
-        if element is not None and not shared:
-            rows = np.stack([hysteresis.from_model(m)[0].params for m in models])
-            element = hysteresis.make_element(element.type_name, rows)
+        element = None
+        decl = compiled[0].declaration
+        if decl is not None:
+            element, dofs = hysteresis.from_declaration(decl, self.model)
+            if not shared:
+                rows = np.stack([c.declaration.rows for c in compiled])
+                element = hysteresis.make_element(element.type_name, rows)
         self.element = element
         if element is None:
             dofs = np.array(
@@ -99,6 +107,7 @@ class BatchTwin:
         self.act = self.batch.bind("act")
         self.qfrc_applied = self.batch.bind("qfrc_applied")
         self.site_xmat = self.batch.bind("site_xmat")
+        self.plugin_state = self.batch.bind("plugin_state") if self.native else None
         self.reset()
 
     def reset(self) -> tuple[np.ndarray, np.ndarray]:
@@ -106,7 +115,12 @@ class BatchTwin:
         self.batch.reset(keyframe=np.full(self.nsim, self._home))
         self.rngs = [np.random.default_rng(s) for s in self.seeds]
         q = self.qpos[:, self.dofs]
-        self.hstate = self.element.reset(q) if self.element is not None else None
+        if self.native:
+            # The plugin's virgin state at the keyframe's angles, in every simulation's row.
+            self.hstate = self.plugin_state.reshape(self.nsim, len(self.dofs), -1)
+            self.hstate[...] = self.element.reset(q)
+        else:
+            self.hstate = self.element.reset(q) if self.element is not None else None
         self.sensors = [
             EMSensor(
                 rate=p.sensor.rate,
@@ -138,7 +152,11 @@ class BatchTwin:
         """True hysteresis moments (N m), (nsim,)."""
         if self.element is None:
             return np.zeros(self.nsim)
-        restoring = self.element.restoring_moment(self.hstate)
+        state = self.hstate
+        if not self.native:  # advance a copy to the current angles, as Twin does
+            state = state.copy()
+            self.element.advance(state, self.qpos[:, self.dofs])
+        restoring = self.element.restoring_moment(state)
         j = np.full(restoring.shape[1], 1.0 / restoring.shape[1])
         return np.array([float(j @ row) for row in restoring])
 
@@ -156,7 +174,9 @@ class BatchTwin:
             pressures, self.saturated[i] = command_to_pressures(a, pressure_max=pmax[i])
             self.ctrl[i, self._act_ids] = pressures
         dofs = self.dofs
-        for k in range(self.substeps):
+        if self.native:
+            self.batch.step(nstep=self.substeps, stage=int(mujoco.mjtStage.mjSTAGE_POS))
+        for k in range(0 if self.native else self.substeps):
             if self.element is not None:
                 q = self.qpos[:, dofs]
                 self.element.advance(self.hstate, q)

@@ -30,7 +30,7 @@ from dm_control.suite import base
 from dm_control.utils import rewards
 from dm_env import specs
 
-from twin import hysteresis, names
+from twin import hysteresis, names, plugin
 from twin.mjcf import build_xml
 from twin.params import SRMParams, load_params
 from twin.pneumatics import GROUP_PROJECTIONS, command_to_pressures
@@ -49,15 +49,24 @@ class Physics(dm_mujoco.Physics):
 
     @classmethod
     def from_params(cls, params: SRMParams | None = None) -> Physics:
-        """Build from the twin's MJCF (``twin.mjcf.build_xml``); params None -> models/srm.toml."""
-        return cls.from_xml_string(build_xml(params if params is not None else load_params()))
+        """Build from the twin's MJCF (``twin.mjcf.build_xml``); params None -> models/srm.toml.
+
+        The environment steps the readable Python element (the plugin declaration is stripped
+        from the XML and read back from the model); a model that carries the native plugin
+        (``from_xml_path("models/srm.xml")`` with it loaded) runs it inside mj_step instead.
+        """
+        xml = build_xml(params if params is not None else load_params())
+        return cls.from_xml_string(plugin.strip_plugin_xml(xml))
 
     # dm_control creates copies and unpickled instances through _reload_from_data, never
     # through __init__: everything derived from the model is set up here.
     def _reload_from_data(self, data: Any) -> None:
         model = data.model.ptr
-        self._element, dofs = hysteresis.from_model(model)
-        if self._element is None:
+        declaration = plugin.read_declaration(model)
+        self._element = None
+        if declaration is not None and not plugin.has_native_instance(model):
+            self._element, dofs = hysteresis.from_declaration(declaration, model)
+        else:
             dofs = np.array(
                 [
                     model.jnt_dofadr[model.joint(names.bend_joint(i)).id]
@@ -191,7 +200,10 @@ class Physics(dm_mujoco.Physics):
         """z (N m): the hysteretic moment of eq. 1b, J^T (per-joint restoring moments)."""
         if self._element is None:
             return 0.0
-        return self._reduction.hysteresis_moment(self._element.restoring_moment(self._hstate))
+        # At the current angles: advance a copy of the state (as Twin.hysteresis_restoring).
+        state = self._hstate.copy()
+        self._element.advance(state, self.data.ptr.qpos[self._sel])
+        return self._reduction.hysteresis_moment(self._element.restoring_moment(state))
 
     def hysteresis_state(self) -> np.ndarray | None:
         """A copy of the element's state, (N, nstate), or None without an element."""

@@ -2,8 +2,9 @@
 
 The element is shaped like a MuJoCo engine plugin with the passive-force capability. Each type
 declares its parameters per joint (``param_names``) and its state size per joint (``nstate``),
-reads its configuration from the model's ``<custom>`` entries (so the XML alone describes the twin),
-and implements
+is configured from the MJCF itself (the ``srm.hysteresis`` plugin instance's config, so the XML
+alone describes the twin; the native C plugin of ``twin.plugin`` and this readable Python
+reference read the same declaration), and implements
 
 - ``reset(qpos)``: the initial state, virgin (no hysteretic memory), at the current joint angles;
 - ``advance(state, qpos)``: the state update over one physics step, driven by the joint increments
@@ -26,9 +27,6 @@ import mujoco
 import numpy as np
 
 from twin.params import SRMParams
-
-TYPE_TEXT = "srm_hysteresis:type"  # <custom><text>: the element type's registry name
-JOINT_PREFIX = "srm_hysteresis:"  # <custom><numeric name="srm_hysteresis:<joint>">: its parameters
 
 _REGISTRY: dict[str, type[HysteresisElement]] = {}
 
@@ -219,35 +217,9 @@ def make_element(type_name: str, params: np.ndarray) -> HysteresisElement:
     return cls(params)
 
 
-def model_text(model: mujoco.MjModel, name: str) -> str | None:
-    """The data of a ``<custom><text>`` entry of a compiled model, or None if absent."""
-    i = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_TEXT, name)
-    if i < 0:
-        return None
-    adr, size = model.text_adr[i], model.text_size[i]
-    return bytes(model.text_data[adr : adr + size]).rstrip(b"\0").decode()
-
-
-def from_model(model: mujoco.MjModel) -> tuple[HysteresisElement | None, np.ndarray]:
-    """Read the element declared in a compiled model's ``<custom>`` section.
-
-    Returns the element (None for type ``none`` or no declaration) and the dof address of each
-    joint that carries one, in joint order.
-    """
-    type_name = model_text(model, TYPE_TEXT)
-    if type_name is None:
-        return None, np.zeros(0, dtype=int)
-    if type_name == "none":
-        return None, np.zeros(0, dtype=int)
-    rows, dofs = [], []
-    for j in range(model.njnt):
-        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j)
-        try:
-            numeric = model.numeric(JOINT_PREFIX + name)
-        except KeyError:
-            continue
-        rows.append(np.array(numeric.data, dtype=float))
-        dofs.append(model.jnt_dofadr[j])
-    if not rows:
-        raise ValueError(f"hysteresis type {type_name!r} declared but no joint has parameters")
-    return make_element(type_name, np.stack(rows)), np.asarray(dofs, dtype=int)
+def from_declaration(declaration, model: mujoco.MjModel) -> tuple[HysteresisElement, np.ndarray]:
+    """The element of a declaration ``(type_name, joint_names, rows)`` (``twin.plugin``) and the
+    dof address of each of its joints in ``model``, in declaration order."""
+    type_name, joint_names, rows = declaration
+    dofs = np.array([model.jnt_dofadr[model.joint(n).id] for n in joint_names], dtype=int)
+    return make_element(type_name, rows), dofs

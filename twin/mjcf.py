@@ -18,8 +18,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from twin import hysteresis, names
-from twin.params import MODELS_DIR, SRMParams
+from twin import hysteresis, names, plugin
+from twin.params import MODELS_DIR, SRMParams, load_params
 
 DEFAULT_XML_PATH = MODELS_DIR / "srm.xml"
 _SILICONE_RGBA = (0.55, 0.78, 0.62, 1.0)
@@ -165,11 +165,6 @@ def build_spec(params: SRMParams) -> mujoco.MjSpec:
         objname=names.TIP_SITE,
     )
 
-    # The hysteretic element's declaration: its type and one parameter row per joint.
-    type_name, rows = hysteresis.joint_params(params)
-    spec.add_text(name=hysteresis.TYPE_TEXT, data=type_name)
-    for i, row in enumerate(rows if rows.size else [], start=1):
-        spec.add_numeric(name=hysteresis.JOINT_PREFIX + names.bend_joint(i), data=list(row))
     spec.add_text(name=names.PARAMS_DIGEST_TEXT, data=params.digest())
 
     spec.add_key(name="home", qpos=[0.0] * n, act=[0.0] * 3)
@@ -177,15 +172,32 @@ def build_spec(params: SRMParams) -> mujoco.MjSpec:
 
 
 def build_xml(params: SRMParams) -> str:
-    """The MJCF text of the twin (compiled once to validate it)."""
+    """The MJCF text of the twin, the hysteretic element declared as the ``srm.hysteresis``
+    engine plugin (its parameter rows written with every digit). The text is the same whether or
+    not the plugin can be loaded on this machine."""
     spec = build_spec(params)
     spec.compile()
-    return spec.to_xml()
+    xml = spec.to_xml()
+    type_name, rows = hysteresis.joint_params(params)
+    if type_name == "none":
+        return xml
+    joints = [names.bend_joint(i) for i in range(1, params.simulation.n_links + 1)]
+    return plugin.declare_plugin_xml(xml, type_name, joints, rows)
 
 
-def build_model(params: SRMParams) -> mujoco.MjModel:
-    """Compile the twin from its MJCF text, so the XML alone is the model (to its 6 digits)."""
-    return mujoco.MjModel.from_xml_string(build_xml(params))
+def compile_twin(
+    params: SRMParams | None = None, *, xml: str | None = None, native: bool | None = None
+) -> plugin.Compiled:
+    """Compile the twin from its MJCF (given, or built from params): with the native plugin where
+    it loads (``native`` None), else stripped of it with the declaration for the Python element.
+    The XML alone is the model (to its 6 digits; the element's rows to every digit)."""
+    if xml is None:
+        xml = build_xml(params if params is not None else load_params())
+    return plugin.compile_xml(xml, native=native)
+
+
+def build_model(params: SRMParams, *, native: bool | None = None) -> mujoco.MjModel:
+    return compile_twin(params, native=native).model
 
 
 SCENE_XML = """<mujoco model="srm scene">

@@ -32,6 +32,7 @@ from __future__ import annotations
 import argparse
 import ctypes
 import functools
+import json
 import os
 import re
 import sys
@@ -51,6 +52,7 @@ from twin.native import build as native_build
 PLUGIN_NAME = "srm.hysteresis"
 INSTANCE_NAME = "srm_hysteresis"
 ATTRIBUTES = ("type", "joints", "params")  # config keys, in the plugin's registration order
+DECLARATION_TEXT = "srm_hysteresis:config"  # <custom><text>: the declaration of a stripped model
 DISABLE_ENV = "SRM_NATIVE_PLUGIN"  # "0": never load the plugin (the twin uses the Python element)
 
 _state: dict[str, str | None] = {"library": None, "failure": None}
@@ -245,6 +247,11 @@ def _model_instance(model: mujoco.MjModel) -> int:
     return found[0] if found else -1
 
 
+def has_native_instance(model: mujoco.MjModel) -> bool:
+    """Whether the compiled model runs the element natively (an srm.hysteresis instance)."""
+    return _model_instance(model) >= 0
+
+
 def _xml_instances(root: ET.Element) -> list[tuple[ET.Element, ET.Element, ET.Element]]:
     """(extension, plugin, instance) elements of the element's declaration in an MJCF tree."""
     out = []
@@ -263,7 +270,15 @@ def read_declaration(source: mujoco.MjModel | mujoco.MjSpec | str) -> Declaratio
     """
     if isinstance(source, mujoco.MjModel):
         i = _model_instance(source)
-        return None if i < 0 else _parse_config(_model_config(source, i))
+        if i >= 0:
+            return _parse_config(_model_config(source, i))
+        # A model compiled from stripped XML carries the declaration as a custom text.
+        t = mujoco.mj_name2id(source, mujoco.mjtObj.mjOBJ_TEXT, DECLARATION_TEXT)
+        if t < 0:
+            return None
+        adr, size = source.text_adr[t], source.text_size[t]
+        text = bytes(source.text_data[adr : adr + size]).rstrip(b"\0").decode()
+        return _parse_config(json.loads(text))
     if isinstance(source, mujoco.MjSpec):
         found = _instances(source)
         if len(found) > 1:
@@ -339,9 +354,18 @@ def declare_plugin_xml(
 
 
 def strip_plugin_xml(xml: str) -> str:
-    """MJCF text without the element's declaration and body references (parses without plugin)."""
+    """MJCF text without the element's plugin declaration and body references (parses without the
+    plugin); the declaration stays in the model as ``<custom><text name=DECLARATION_TEXT>`` (its
+    config as JSON, every digit kept), which ``read_declaration`` of the compiled model reads."""
     root = ET.fromstring(xml)
     found = _xml_instances(root)
+    if len(found) == 1:
+        inst = found[0][2]
+        config = {c.get("key", ""): c.get("value", "") for c in inst.iter("config")}
+        custom = root.find("custom")
+        if custom is None:
+            custom = ET.SubElement(root, "custom")
+        ET.SubElement(custom, "text", name=DECLARATION_TEXT, data=json.dumps(config))
     names = {inst.get("name") for _, _, inst in found}
     for parent in root.iter():
         for child in list(parent):

@@ -13,8 +13,8 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from twin import hysteresis, names
-from twin.mjcf import build_model
+from twin import hysteresis, names, plugin
+from twin.mjcf import compile_twin
 from twin.params import SRMParams, load_params
 from twin.pneumatics import GROUP_PROJECTIONS, command_to_pressures
 from twin.reduction import Reduction
@@ -63,13 +63,23 @@ class Twin:
         params: SRMParams | None = None,
         seed: int = 0,
         *,
-        model: mujoco.MjModel | None = None,
+        xml: str | None = None,
+        native: bool | None = None,
     ) -> None:
+        """``xml``: MJCF text of the twin (default: built from params). ``native``: None uses the
+        ``srm.hysteresis`` engine plugin where it loads, else the Python element; True requires
+        the plugin, False forces the Python element (the readable reference)."""
         self.params = params if params is not None else load_params()
-        self.model = model if model is not None else build_model(self.params)
+        compiled = compile_twin(self.params, xml=xml, native=native)
+        self.model = compiled.model
+        self.native = compiled.native
         self.data = mujoco.MjData(self.model)
-        self.element, dofs = hysteresis.from_model(self.model)
-        if self.element is None:
+        self.element = None
+        if compiled.declaration is not None:
+            # The element runs beside MuJoCo on the Python path; on the native path it only
+            # reads the plugin's state for z_true.
+            self.element, dofs = hysteresis.from_declaration(compiled.declaration, self.model)
+        else:
             dofs = np.array(
                 [
                     self.model.jnt_dofadr[self.model.joint(names.bend_joint(i)).id]
@@ -100,10 +110,14 @@ class Twin:
             self.seed = seed
         self.rng = np.random.default_rng(self.seed)
         mujoco.mj_resetDataKeyframe(self.model, self.data, self._home)
+        if self.native:
+            plugin.reset_state(self.model, self.data)  # virgin, at the keyframe's angles
+            self.hstate = plugin.state_view(self.model, self.data)  # lives in plugin_state
+        elif self.element is not None:
+            self.hstate = self.element.reset(self.data.qpos[self._sel])
+        else:
+            self.hstate = None
         mujoco.mj_forward(self.model, self.data)
-        self.hstate = (
-            self.element.reset(self.data.qpos[self._sel]) if self.element is not None else None
-        )
         s = self.params.sensor
         self.sensor = EMSensor(
             rate=s.rate, noise=s.angle_noise, cutoff=s.velocity_cutoff, rng=self.rng
@@ -125,8 +139,9 @@ class Twin:
         self.command = float(command)
 
     def physics_step(self) -> None:
-        """One physics step: the element's advance and compute, then mujoco.mj_step."""
-        if self.element is not None:
+        """One physics step: the element's advance and compute, then mujoco.mj_step (natively,
+        the plugin does both inside mj_step)."""
+        if self.element is not None and not self.native:
             q = self.data.qpos[self._sel]
             self.element.advance(self.hstate, q)
             self.data.qfrc_applied[self._sel] = self.element.compute(
@@ -138,8 +153,11 @@ class Twin:
         """Hold command A (bar) for one sensor period, then sample the sensor."""
         last_good = self.get_state()
         self.set_command(command)
-        for _ in range(self.substeps):
-            self.physics_step()
+        if self.native:
+            mujoco.mj_step(self.model, self.data, nstep=self.substeps)
+        else:
+            for _ in range(self.substeps):
+                self.physics_step()
         self._check(last_good)
         self.sample_index += 1
         x1, x2 = self.sensor.sample(self._tip_angle())
@@ -176,11 +194,7 @@ class Twin:
     def truth(self) -> Truth:
         d = self.data
         red = self.reduction
-        restoring = (
-            self.element.restoring_moment(self.hstate)
-            if self.element is not None
-            else np.zeros(len(self.dofs))
-        )
+        restoring = self.hysteresis_restoring()
         pressures = d.act[[self.model.actuator_actadr[i] for i in self._act_ids]].copy()
         return Truth(
             t=self.sample_index * self.period,
@@ -195,6 +209,20 @@ class Twin:
             saturated=self.saturated,
         )
 
+    def hysteresis_restoring(self) -> np.ndarray:
+        """The element's restoring moment per joint (N m) at the current joint angles.
+
+        The plugin's state is already advanced to them after mj_step; the Python element's is at
+        the last step's starting angles, so a copy is advanced first (both paths then agree).
+        """
+        if self.element is None:
+            return np.zeros(len(self.dofs))
+        state = self.hstate
+        if not self.native:
+            state = state.copy()
+            self.element.advance(state, self.data.qpos[self._sel])
+        return self.element.restoring_moment(state)
+
     # --- save / restore ---------------------------------------------------------------------
     def get_state(self) -> dict[str, Any]:
         """Everything the continuation depends on: physics, hysteresis, sensor, noise stream."""
@@ -203,7 +231,8 @@ class Twin:
         return {
             "time": float(self.data.time),
             "physics": physics,
-            "hysteresis": None if self.hstate is None else self.hstate.copy(),
+            # Natively the element's state is part of the physics state (mjSTATE_PLUGIN).
+            "hysteresis": None if self.hstate is None or self.native else self.hstate.copy(),
             "sensor": self.sensor.get_state(),
             "rng": self.rng.bit_generator.state,
             "saturated": self.saturated,
@@ -215,7 +244,7 @@ class Twin:
     def set_state(self, state: dict[str, Any]) -> None:
         mujoco.mj_setState(self.model, self.data, state["physics"], _STATE_SPEC)
         mujoco.mj_forward(self.model, self.data)
-        if self.hstate is not None:
+        if self.hstate is not None and not self.native:
             self.hstate[...] = state["hysteresis"]
         self.sensor.set_state(state["sensor"])
         self.rng.bit_generator.state = state["rng"]

@@ -126,7 +126,7 @@ def test_action_spec_is_the_command_limit_and_is_enforced():
 def test_physics_steps_exactly_like_the_twin():
     physics = twin_env.Physics.from_params(PARAMS)
     physics.reset()
-    twin = Twin(PARAMS, seed=0)
+    twin = Twin(PARAMS, seed=0, native=False)  # the env steps the Python reference element
     commands = np.random.default_rng(7).uniform(-3.5, 3.5, 40)  # bar; some saturate
     for command in commands:
         twin.step(command)

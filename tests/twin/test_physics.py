@@ -102,7 +102,7 @@ def triangular_cycle(twin: Twin, period: float, cycles: int = 2):
     for a in command:
         twin.step(a)
         tr = twin.truth()
-        restoring = twin.element.restoring_moment(twin.hstate)
+        restoring = twin.hysteresis_restoring()
         w += float(restoring @ (tr.qpos - q_prev))  # work done on the element
         q_prev = tr.qpos
         taus.append(tr.tau)

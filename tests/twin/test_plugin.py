@@ -381,9 +381,11 @@ def test_declaration_round_trips_through_spec_model_and_xml(native):
     tau = excitation(500)
     assert np.array_equal(run_plugin(from_text, tau)[0], run_plugin(from_spec_xml, tau)[0])
 
-    # stripping gives the bare chain back
+    # stripping gives the bare chain back, the declaration kept for the Python element
     stripped = mujoco.MjModel.from_xml_string(plugin.strip_plugin_xml(text))
-    assert stripped.nplugin == 0 and plugin.read_declaration(stripped) is None
+    assert stripped.nplugin == 0 and not plugin.has_native_instance(stripped)
+    kept = plugin.read_declaration(stripped)
+    assert kept.type_name == type_name and np.array_equal(kept.rows, rows)
     got = plugin.strip_plugin(spec)
     assert got.type_name == type_name and np.array_equal(got.rows, rows)
     assert plugin.read_declaration(spec) is None

@@ -6,6 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from twin import plugin
 from twin.mjcf import DEFAULT_XML_PATH, build_xml
 from twin.params import DEFAULT_PARAMS_PATH, ParameterError, load_params
 from twin.twin import Twin, check_warnings
@@ -128,7 +129,13 @@ def test_committed_model_equals_a_fresh_build():
 
 
 def test_model_loads_in_plain_mujoco_and_dm_control():
-    model = mujoco.MjModel.from_xml_path(str(DEFAULT_XML_PATH))
+    # The XML declares the srm.hysteresis engine plugin: plain MuJoCo loads it once the plugin
+    # library is registered (the package does so on import of twin.plugin, or via the
+    # mujoco.plugins entry point); without the plugin the stripped XML loads as well.
+    if plugin.load():
+        model = mujoco.MjModel.from_xml_path(str(DEFAULT_XML_PATH))
+        assert plugin.read_declaration(model) is not None
+    model = mujoco.MjModel.from_xml_string(plugin.strip_plugin_xml(DEFAULT_XML_PATH.read_text()))
     assert model.nq == load_params().simulation.n_links
     from dm_control import mjcf
 
@@ -138,9 +145,8 @@ def test_model_loads_in_plain_mujoco_and_dm_control():
 
 def test_xml_alone_describes_the_twin():
     """A twin built from the committed XML behaves like one built from the parameters."""
-    model = mujoco.MjModel.from_xml_path(str(DEFAULT_XML_PATH))
     commands = np.linspace(-2, 2, 25)
-    a = run(Twin(seed=4, model=model), commands)
+    a = run(Twin(seed=4, xml=DEFAULT_XML_PATH.read_text()), commands)
     b = run(Twin(seed=4), commands)
     np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
 

@@ -55,6 +55,7 @@ typedef struct {
   mjtNum* params;    // njoint x nparam
   mjtNum* inv_qy;    // njoint: Bouc-Wen 1 / q_y
   mjtNum* scratch;   // nop: the advanced stop operators of one joint
+  const mjModel* model;  // the model the configuration was parsed from
 } SrmElement;
 
 
@@ -268,6 +269,7 @@ static SrmElement* parseElement(const mjModel* m, int instance, char* err) {
     e->dofadr[j] = m->jnt_dofadr[id];
     s = skipSpace(end);
   }
+  e->model = m;
   return e;
 }
 
@@ -393,6 +395,24 @@ static void srmCopy(mjData* dest, const mjModel* m, const mjData* src, int insta
   }
 }
 
+// the element of this instance for model m: mujoco.batch may run one mjData on the models of
+// several simulations (Batch.set_models), so the configuration follows the model it is called with
+static SrmElement* elementFor(const mjModel* m, mjData* d, int instance) {
+  SrmElement* e = (SrmElement*)d->plugin_data[instance];
+  if (e && e->model == m) {
+    return e;
+  }
+  char err[SRM_ERRLEN];
+  SrmElement* fresh = parseElement(m, instance, err);
+  if (!fresh) {
+    mju_warning(SRM_PLUGIN_NAME " instance %d: %s", instance, err);
+    return e;
+  }
+  freeElement(e);
+  d->plugin_data[instance] = (uintptr_t)fresh;
+  return fresh;
+}
+
 // virgin state (no hysteretic memory) at the model's reference angles qpos0
 static void srmReset(const mjModel* m, mjtNum* plugin_state, void* plugin_data, int instance) {
   SrmElement* e = (SrmElement*)plugin_data;
@@ -419,7 +439,7 @@ static void srmCompute(const mjModel* m, mjData* d, int instance, int capability
   if (!(capability_bit & mjPLUGIN_PASSIVE)) {
     return;
   }
-  const SrmElement* e = (const SrmElement*)d->plugin_data[instance];
+  const SrmElement* e = elementFor(m, d, instance);
   if (!e) {
     return;
   }
@@ -446,7 +466,7 @@ static void srmCompute(const mjModel* m, mjData* d, int instance, int capability
 
 // store the state advanced to the integrated qpos
 static void srmAdvance(const mjModel* m, mjData* d, int instance) {
-  const SrmElement* e = (const SrmElement*)d->plugin_data[instance];
+  const SrmElement* e = elementFor(m, d, instance);
   if (!e) {
     return;
   }
