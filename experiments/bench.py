@@ -50,40 +50,96 @@ def alternate(
 
 
 def bench_step_overhead(params: SRMParams, *, samples: int, repeats: int) -> dict[str, float]:
-    """A full twin sample (element, pneumatics, sensor, reduction) over bare mj_steps."""
-    twin = Twin(params, seed=0)
-    bare = mujoco.MjData(twin.model)
+    """A full twin sample (element, pneumatics, sensor, reduction) over bare mj_steps of the same
+    model without the element, for the native plugin and for the Python element side by side."""
+    from twin import plugin
+    from twin.mjcf import build_xml
+
+    native = Twin(params, seed=0, native=None)
+    python = Twin(params, seed=0, native=False)
+    bare_model = mujoco.MjModel.from_xml_string(plugin.strip_plugin_xml(build_xml(params)))
+    bare = mujoco.MjData(bare_model)
     bare.ctrl[:] = [1.0, 0.0, 0.0]
     rng = np.random.default_rng(0)
     commands = iter(rng.uniform(-2, 2, 10**7))
-    substeps = twin.substeps
+    substeps = native.substeps
 
-    def twin_sample() -> None:
-        twin.step(next(commands))
-        twin.truth()
+    def sample(twin: Twin) -> Callable[[], None]:
+        def run() -> None:
+            twin.step(next(commands))
+            twin.truth()
+
+        return run
 
     def bare_sample() -> None:
-        for _ in range(substeps):
-            mujoco.mj_step(twin.model, bare)
+        mujoco.mj_step(bare_model, bare, nstep=substeps)
 
-    t = alternate({"twin": twin_sample, "bare": bare_sample}, n=samples, repeats=repeats)
-    return {
-        "step_overhead_ratio": t["twin"] / t["bare"],
-        "twin_step_us": t["twin"] / substeps * 1e6,
+    variants = {"python": sample(python), "bare": bare_sample}
+    if native.native:
+        variants["plugin"] = sample(native)
+    t = alternate(variants, n=samples, repeats=repeats)
+    out = {
+        "step_overhead_ratio_python": t["python"] / t["bare"],
+        "twin_step_us_python": t["python"] / substeps * 1e6,
         "bare_mj_step_us": t["bare"] / substeps * 1e6,
+        "native_plugin": native.native,
     }
+    if native.native:
+        out["step_overhead_ratio_plugin"] = t["plugin"] / t["bare"]
+        out["twin_step_us_plugin"] = t["plugin"] / substeps * 1e6
+    default = "plugin" if native.native else "python"
+    out["step_overhead_ratio"] = out[f"step_overhead_ratio_{default}"]
+    out["twin_step_us"] = out[f"twin_step_us_{default}"]
+    return out
 
 
 def bench_realtime(params: SRMParams, *, seconds: float) -> float:
-    """Simulated seconds per wall second of the twin, one thread, a command every sample."""
+    """Simulated seconds per wall second of the twin, one thread, under the baseline law at the
+    default control rate (the twin's own 1-DoF model stands in for the identified one)."""
+    from control.closed_loop import TwinPlant, make_controller, run_closed_loop
+    from control.references import sine_reference
+
     twin = Twin(params, seed=0)
-    rng = np.random.default_rng(1)
-    n = int(seconds * params.sensor.rate)
-    commands = rng.uniform(-2, 2, n)
+    rate = params.sensor.rate
+    reference = sine_reference(0.5, 1.0 / 6.0, duration=seconds, rate=rate)
+    controller = make_controller("baseline", twin.reduction, rate=rate)
     t0 = time.perf_counter()
-    for a in commands:
-        twin.step(a)
+    run_closed_loop(TwinPlant(twin), controller, reference)
     return seconds / (time.perf_counter() - t0)
+
+
+def bench_controller(params: SRMParams, *, repeats: int) -> dict[str, float]:
+    """One multi-modal control step: baseline law, both numpy LSTMs stepping, mode lookup."""
+    import torch
+
+    from control.closed_loop import make_controller, time_controller_step
+    from control.estimators import LearnedEstimator
+    from control.references import combined_reference
+    from learn.estimator import EstimatorConfig, LSTMEstimator, Normalisation, StreamingEstimator
+
+    torch.manual_seed(0)
+    config = EstimatorConfig()
+    norm = Normalisation(config.features, (0.0,) * 2, (1.0,) * 2)
+    estimators = {
+        band: LearnedEstimator(StreamingEstimator(LSTMEstimator(config, norm).eval()), name=band)
+        for band in ("low_omega", "high_omega")
+    }
+    twin = Twin(params, seed=0)
+    reference = combined_reference(rate=params.sensor.rate)
+    out = {}
+    for scheme in ("baseline", "multi_modal"):
+        controller = make_controller(
+            scheme,
+            twin.reduction,
+            rate=reference.rate,
+            estimators=estimators,
+            reference=reference,
+        )
+        out[f"controller_step_us_{scheme}"] = time_controller_step(
+            controller, reference, repeats=repeats
+        )
+    out["controller_step_us"] = out["controller_step_us_multi_modal"]
+    return out
 
 
 def bench_batch(params: SRMParams, *, nsim: int, samples: int, repeats: int) -> dict[str, float]:
@@ -230,6 +286,7 @@ def run(args: argparse.Namespace) -> int:
         ),
         ("batch", lambda: bench_batch(params, nsim=8, samples=10 if quick else 50, repeats=reps)),
         ("lstm", lambda: bench_lstm(steps=500 if quick else 5000, repeats=reps)),
+        ("controller", lambda: bench_controller(params, repeats=2 if quick else 5)),
         ("training", lambda: bench_training(epochs=20 if quick else 200)),
         ("links", lambda: bench_links(params, samples=5 if quick else 25, repeats=3)),
     ]
@@ -258,7 +315,9 @@ def format_table(results: dict[str, Any]) -> str:
     for key, value in results.items():
         if isinstance(value, float):
             lines.append(f"{key:<34} {value:>12.4g}")
-        elif isinstance(value, int) and not isinstance(value, bool):
+        elif isinstance(value, bool):
+            lines.append(f"{key:<34} {value!s:>12}")
+        elif isinstance(value, int):
             lines.append(f"{key:<34} {value:>12d}")
     scaling = results.get("links_scaling")
     if scaling:
