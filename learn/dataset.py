@@ -7,7 +7,19 @@ stored for evaluation only. The training target z* is reconstructed from the lab
 identified ``PlantModel`` by eq. 5.
 
 Sample alignment: row k holds the measurement at t_k = k / rate and the command A_k that is then
-held over [t_k, t_{k+1}) (eq. 3's zero-order hold), so tau_k = gamma A_k is eq. 5's tau(t_k).
+held over [t_k, t_{k+1}) (eq. 3's zero-order hold), tau_k = gamma A_k. The state measured at t_k
+was driven by the moment held over [t_{k-1}, t_k), so eq. 5 at t_k uses tau_{k-1} = gamma A_{k-1}
+(0 at k = 0), the same "applied" moment a controller knows at sample k (the "tau" feature).
+
+Two evaluation-only truths are stored: z_true, the twin's hysteresis moment of eq. 1b, and
+z_true_rel = z_true + R(x1) - hat R(x1), the same moment measured against the identified hat R
+instead of the twin's true R. A static identification of R absorbs the branch-averaged part of
+the hysteretic moment into hat R, so z* (and any estimator trained on it) can only approach
+z_true_rel; z_true_rel is also what eq. 6b's hat z has to supply next to hat R.
+
+In step data the first samples after each redraw of A0 are transients that 25 Hz sampling does not
+resolve (the rod rings near 13 Hz and the regulators lag): z* is dominated there by the commanded
+tau jump and the smeared acceleration. ``transient_mask`` marks them so training can leave them out.
 
 Normalisation (paper: "the z* sequences are normalized"): features are z-scored with the mean and
 standard deviation of the training runs (stored with the data and copied into each checkpoint);
@@ -34,7 +46,7 @@ from learn.excitation import sine_excitation, step_excitation
 FORMAT = "srm-lstm-dataset/1"
 BANDS = {"low_omega": "step", "high_omega": "sine"}  # band -> excitation (paper IV.B)
 _BAND_INDEX = {"low_omega": 0, "high_omega": 1}  # mixed into the seeds so bands are independent
-RUN_ARRAYS = ("command", "tau", "x1", "x2", "z_star", "z_true", "tau_true")  # (runs, samples)
+RUN_ARRAYS = ("command", "tau", "x1", "x2", "z_star", "z_true", "z_true_rel", "tau_true")
 FEATURE_NAMES = ("x1", "x2", "tau")  # tau as a feature: the moment applied over the last sample
 MA_WINDOW = 10  # samples; paper III.B: moving-average window of the filtered differentiation
 
@@ -128,7 +140,8 @@ def simulate_run(
     params: Any, *, band: str, n_samples: int, twin_seed: int, excitation_seed: int
 ) -> dict[str, np.ndarray]:
     """One open-loop run of a fresh ``Twin(params, seed=twin_seed)``: arrays of shape (n_samples,)
-    for command (bar), tau = gamma A (N m), x1 (rad), x2 (rad/s), z_true and tau_true (N m)."""
+    for command (bar), tau = gamma A (N m), x1 (rad), x2 (rad/s) and the truths z_true and
+    tau_true (N m, the regulators' actual moment)."""
     from twin.twin import Twin
 
     twin = Twin(params, seed=twin_seed)
@@ -145,6 +158,25 @@ def simulate_run(
     out["tau"] = twin.gamma * command
     out["gamma"] = np.array(twin.gamma)
     return out
+
+
+def applied_moment(tau: np.ndarray) -> np.ndarray:
+    """tau_{k-1} along the last axis (0 at k = 0): the moment that acted up to sample k."""
+    tau = np.asarray(tau, dtype=float)
+    out = np.zeros_like(tau)
+    out[..., 1:] = tau[..., :-1]
+    return out
+
+
+def true_restorative(params: Any, x1: np.ndarray, *, points: int = 401) -> np.ndarray:
+    """The twin's true R(x1) (N m; ``Twin.reduction.R``), tabulated over the range of x1 and
+    interpolated. Evaluation only."""
+    from twin.twin import Twin
+
+    x1 = np.asarray(x1, dtype=float)
+    lo, hi = float(x1.min()), float(x1.max())
+    grid = np.linspace(lo - 0.05, hi + 0.05, points)
+    return np.interp(x1, grid, Twin(params).reduction.R(grid))
 
 
 def _simulate_star(kwargs: dict[str, Any]) -> dict[str, np.ndarray]:
@@ -168,6 +200,7 @@ class Dataset:
     x2: np.ndarray  # rad/s (sensor)
     z_star: np.ndarray  # N m, eq. 5 target
     z_true: np.ndarray  # N m, the twin's truth: evaluation only
+    z_true_rel: np.ndarray  # N m, z_true + R(x1) - hat R(x1): evaluation only
     tau_true: np.ndarray  # N m, the regulators' actual moment: evaluation only
     twin_seeds: tuple[int, ...]
     excitation_seeds: tuple[int, ...]
@@ -220,14 +253,31 @@ class Dataset:
         cols = []
         for name in names:
             if name == "tau":
-                prev = np.zeros_like(self.tau)
-                prev[:, 1:] = self.tau[:, :-1]
-                cols.append(prev)
+                cols.append(self.tau_applied)
             elif name in ("x1", "x2"):
                 cols.append(getattr(self, name))
             else:
                 raise ValueError(f"unknown feature {name!r}; allowed {FEATURE_NAMES}")
         return np.stack(cols, axis=-1)[list(runs)]
+
+    @property
+    def tau_applied(self) -> np.ndarray:
+        """tau_{k-1} (N m): the moment held over the period that ended at t_k (0 at k = 0)."""
+        return applied_moment(self.tau)
+
+    def transient_mask(
+        self, *, before: int = MA_WINDOW // 2, after: int = 2 * MA_WINDOW
+    ) -> np.ndarray:
+        """True (runs, samples) within ``before`` samples ahead of and ``after`` samples behind a
+        jump of the command (eq. 3's redraws; eq. 4's sines are continuous and have none)."""
+        mask = np.zeros(self.command.shape, dtype=bool)
+        if BANDS[self.band] != "step":
+            return mask
+        runs, ks = np.nonzero(np.diff(self.command, axis=1) != 0)
+        ks = ks + 1  # the first sample of the new value
+        for d in range(-before, after):
+            mask[runs, np.clip(ks + d, 0, self.n_samples - 1)] = True
+        return mask
 
     def _normalisation(self) -> dict[str, Any]:
         f = self.features(FEATURE_NAMES, self.train_runs).reshape(-1, len(FEATURE_NAMES))
@@ -241,10 +291,19 @@ class Dataset:
             "source": "z-score over the training runs; response 1e4 z (N m)",
         }
 
-    def reconstruction_nrmse(self, runs: tuple[int, ...] | None = None) -> float:
-        """NRMSE(z*, z_true) over the given runs (default all)."""
+    def reconstruction_report(self, runs: tuple[int, ...] | None = None) -> dict[str, float]:
+        """NRMSE(z*, z_true) and NRMSE(z*, z_true_rel) over ``runs`` (default all), on all
+        samples and on the samples outside the step transients."""
         runs = list(range(self.n_runs)) if runs is None else list(runs)
-        return nrmse(self.z_star[runs], self.z_true[runs])
+        keep = ~self.transient_mask()[runs]
+        zs = self.z_star[runs]
+        out = {}
+        for name in ("z_true", "z_true_rel"):
+            ref = getattr(self, name)[runs]
+            out[f"vs_{name}"] = nrmse(zs, ref)
+            out[f"vs_{name}_settled"] = nrmse(zs[keep], ref[keep])
+        out["settled_fraction"] = float(keep.mean())
+        return out
 
 
 def generate_dataset(
@@ -295,8 +354,10 @@ def generate_dataset(
     arrays["z_true"] = np.stack([r["z_true"] for r in runs])
     arrays["tau_true"] = np.stack([r["tau_true"] for r in runs])
     arrays["z_star"] = reconstruct_hysteresis(
-        arrays["x1"], arrays["x2"], arrays["tau"], plant, rate=rate
+        arrays["x1"], arrays["x2"], applied_moment(arrays["tau"]), plant, rate=rate
     )
+    r_true = true_restorative(params, arrays["x1"])
+    arrays["z_true_rel"] = arrays["z_true"] + r_true - plant.R(arrays["x1"])
     return Dataset(
         band=band,
         rate=float(rate),
@@ -357,8 +418,12 @@ def save_dataset(ds: Dataset, path: str | Path) -> tuple[Path, Path]:
         "normalisation": ds.normalisation,
         "plant": ds.plant,
         "params_digest": ds.params_digest,
-        "reconstruction": {"eq": 5, "moving_average_window": MA_WINDOW},
-        "nrmse_z_star_vs_z_true": ds.reconstruction_nrmse(),
+        "reconstruction": {
+            "eq": 5,
+            "moving_average_window": MA_WINDOW,
+            "tau": "gamma A_{k-1}, the moment held over [t_{k-1}, t_k)",
+            "nrmse": ds.reconstruction_report(),
+        },
         "arrays": {name: list(a.shape) for name, a in arrays.items()},
         "npz_sha256": _sha256(npz),
     }

@@ -38,7 +38,7 @@ class TrainConfig:
     grad_clip: float = 1.0  # max gradient norm
     seed: int = 0
     device: str = "auto"  # "auto" (cuda when present), "cpu" or "cuda"
-    threads: int = 0  # torch CPU threads; 0: min(2, cores)
+    threads: int = 1  # torch CPU threads (a 5-unit LSTM runs fastest on one; 0: all cores)
 
     def __post_init__(self) -> None:
         checks = {
@@ -82,10 +82,14 @@ def train_estimator(
     normalisation: Normalisation,
     config: EstimatorConfig = EstimatorConfig(),  # noqa: B008 (frozen)
     train: TrainConfig = TrainConfig(),
+    weight: np.ndarray | None = None,
     progress: bool = True,
     desc: str = "train",
 ) -> TrainResult:
     """Fit hat z to ``target`` (N m) on runs of ``features`` (runs, samples, n_features).
+
+    ``weight`` (runs, samples), optional: 1 where a sample counts in the loss, 0 where it does not
+    (e.g. the step transients of ``Dataset.transient_mask``).
 
     Seeded and deterministic: the same inputs and ``train.seed`` give the same weights on a device.
     """
@@ -98,11 +102,14 @@ def train_estimator(
     if target.shape != features.shape[:2]:
         raise ValueError(f"target must be {features.shape[:2]}, got {target.shape}")
     n_runs, n_samples, _ = features.shape
+    weight = np.ones(target.shape, np.float32) if weight is None else np.asarray(weight, np.float32)
+    if weight.shape != target.shape:
+        raise ValueError(f"weight must be {target.shape}, got {weight.shape}")
     if n_samples < train.window:
         raise ValueError(f"runs have {n_samples} samples, fewer than window={train.window}")
 
     device = _device(train.device)
-    torch.set_num_threads(train.threads or min(2, os.cpu_count() or 1))
+    torch.set_num_threads(train.threads or os.cpu_count() or 1)
     torch.manual_seed(train.seed)
     torch.use_deterministic_algorithms(True, warn_only=device.type == "cuda")
     rng = np.random.default_rng(train.seed)
@@ -114,6 +121,7 @@ def train_estimator(
     )
     x_all = torch.from_numpy(features).to(device)
     y_all = torch.from_numpy(target * np.float32(config.response_scale)).to(device)
+    w_all = torch.from_numpy(weight).to(device)
     offsets = torch.arange(train.window, device=device)
     losses = np.empty(train.epochs)
 
@@ -125,8 +133,10 @@ def train_estimator(
         idx = torch.from_numpy(starts).to(device)[:, None] + offsets  # (batch, window)
         x = x_all[runs[:, None], idx]
         y = y_all[runs[:, None], idx]
+        w = w_all[runs[:, None], idx][:, train.warmup :]
         pred, _ = model(x)
-        loss = torch.mean((pred[:, train.warmup :] - y[:, train.warmup :]) ** 2)
+        err2 = (pred[:, train.warmup :] - y[:, train.warmup :]) ** 2
+        loss = torch.sum(err2 * w) / torch.clamp(torch.sum(w), min=1.0)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), train.grad_clip)

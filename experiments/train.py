@@ -1,0 +1,279 @@
+"""``srm train``: open-loop data, eq. 5 targets and the low/high-omega LSTM estimators (paper III).
+
+Writes into DIR: ``data/<band>.npz|.json`` (the data sets), ``estimators/<band>.pt`` (checkpoints),
+``estimators/<band>_loss.png`` (loss curves) and ``training.json`` (per estimator: final loss,
+validation NRMSE against z*, z_true and z_true_rel on held-out runs of both bands, epochs, wall
+time; per band: NRMSE(z*, z_true)). NRMSE = RMSE / std(reference), so the best constant
+predictor scores 1. Without ``--plant`` the plant model comes from ``srm identify`` run first.
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from control.plant_model import PlantModel
+from experiments.cli import add_common
+from experiments.io import atomic_write_json
+from learn.dataset import BANDS, Dataset, generate_dataset, save_dataset
+from learn.estimator import EstimatorConfig, Normalisation, save_checkpoint
+from learn.train import TrainConfig, evaluate, plot_loss, train_estimator
+from twin.params import SRMParams, load_params
+
+
+@dataclass(frozen=True)
+class Profile:
+    """How much data and training: the default (paper-sized) and the quick test profile."""
+
+    n_runs: int  # independent open-loop runs per band (each its own twin seed)
+    n_held_out: int  # of which held out for validation
+    duration: float  # s of robot time per run
+    epochs: int
+    window: int  # samples per training window
+    batch_size: int
+    warmup: int  # samples per window (and per held-out run) left out of the loss / metrics
+
+
+# Default: 5 x 4 min = 20 min of training data per band (about 300 step redraws, 300 sine half
+# periods), plus 2 x 4 min held out; 5000 epochs of 60 windows of 20 s (Table I).
+DEFAULT = Profile(
+    n_runs=7, n_held_out=2, duration=240.0, epochs=5000, window=500, batch_size=60, warmup=50
+)
+QUICK = Profile(
+    n_runs=3, n_held_out=1, duration=60.0, epochs=300, window=250, batch_size=30, warmup=50
+)
+FEATURES = ("x1", "x2")  # Table I
+
+
+def _train_job(job: dict[str, Any]) -> dict[str, Any]:
+    """One estimator (picklable in and out, for a worker process)."""
+    res = train_estimator(
+        job["features"],
+        job["target"],
+        weight=job["weight"],
+        normalisation=job["normalisation"],
+        config=job["config"],
+        train=job["train"],
+        progress=job["progress"],
+        desc=job["band"],
+    )
+    return {
+        "state_dict": res.model.state_dict(),
+        "losses": res.losses,
+        "wall_time": res.wall_time,
+        "device": res.device,
+    }
+
+
+def _run_jobs(jobs: list[dict[str, Any]], *, parallel: bool) -> list[dict[str, Any]]:
+    if not parallel:
+        return [_train_job(j) for j in jobs]
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(len(jobs), mp_context=ctx) as pool:
+        return list(pool.map(_train_job, jobs))
+
+
+def run_training(
+    params: SRMParams,
+    out_dir: str | Path,
+    *,
+    plant: PlantModel | None,
+    quick: bool,
+    seed: int,
+    epochs: int | None = None,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Generate both bands' data, train both estimators, write every file; returns training.json.
+
+    ``plant`` None: run ``srm identify`` first (DIR/identification.json). The two estimators train
+    side by side in two processes (one thread each) when there are 2 cores and no GPU.
+    """
+    import torch
+
+    from learn.estimator import LSTMEstimator
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    prof = QUICK if quick else DEFAULT
+    if epochs is not None:
+        if epochs < 1:
+            raise ValueError(f"epochs must be >= 1, got {epochs}")
+        prof = Profile(**{**asdict(prof), "epochs": epochs})
+    t_start = time.perf_counter()
+    plant_source = "given"
+    if plant is None:
+        from experiments.identify import run_identification
+
+        plant = run_identification(params, out, quick=quick, seed=seed)
+        plant_source = str(out / "identification.json")
+
+    data: dict[str, Dataset] = {}
+    t0 = time.perf_counter()
+    for band in BANDS:
+        data[band] = generate_dataset(
+            params,
+            plant,
+            band=band,
+            n_runs=prof.n_runs,
+            n_held_out=prof.n_held_out,
+            duration=prof.duration,
+            seed=seed,
+            progress=progress,
+        )
+        save_dataset(data[band], out / "data" / band)
+    data_wall = time.perf_counter() - t0
+
+    config = EstimatorConfig(features=FEATURES)
+    train_cfg = TrainConfig(
+        epochs=prof.epochs,
+        batch_size=prof.batch_size,
+        window=prof.window,
+        warmup=prof.warmup,
+        seed=seed,
+    )
+    jobs = []
+    for band, ds in data.items():
+        runs = list(ds.train_runs)
+        jobs.append(
+            {
+                "band": band,
+                "features": ds.features(config.features, ds.train_runs),
+                "target": ds.z_star[runs],
+                "weight": (~ds.transient_mask()[runs]).astype(np.float32),
+                "normalisation": Normalisation.from_dict(ds.normalisation),
+                "config": config,
+                "train": train_cfg,
+                "progress": progress,
+            }
+        )
+    parallel = not torch.cuda.is_available() and (os.cpu_count() or 1) >= 2
+    t0 = time.perf_counter()
+    results = _run_jobs(jobs, parallel=parallel)
+    train_wall = time.perf_counter() - t0
+
+    report: dict[str, Any] = {
+        "seed": seed,
+        "quick": quick,
+        "params_digest": params.digest(),
+        "plant_source": plant_source,
+        "plant": plant.to_dict(),
+        "profile": asdict(prof),
+        "train_config": train_cfg.to_dict(),
+        "estimator_config": config.to_dict(),
+        "definitions": {
+            "nrmse": "RMSE(hat z, ref) / std(ref): the best constant predictor scores 1",
+            "epoch": (
+                f"one Adam step on one mini-batch of {prof.batch_size} random windows of "
+                f"{prof.window} samples; the first {prof.warmup} samples of a window are warm-up"
+            ),
+            "z_true_rel": "z_true + R(x1) - hat R(x1): the true moment against the identified R",
+            "validation": f"held-out runs, whole runs from a zero LSTM state, less {prof.warmup}",
+            "final_loss": "mean loss of the last 1% of epochs, (1e4 z / N m)^2",
+            "loss_mask": "step transients (5 samples before to 20 after each redraw) excluded",
+        },
+        "data": {},
+        "nrmse_z_star_vs_z_true": {},
+        "estimators": {},
+        "wall_time_s": {"data": data_wall, "training_both": train_wall},
+        "parallel_training": parallel,
+    }
+    for band, ds in data.items():
+        rec = ds.reconstruction_report()
+        report["nrmse_z_star_vs_z_true"][band] = rec["vs_z_true"]
+        report["data"][band] = {
+            "file": f"data/{band}.npz",
+            "excitation": BANDS[band],
+            "n_runs": ds.n_runs,
+            "held_out": list(ds.held_out),
+            "duration_per_run_s": ds.n_samples / ds.rate,
+            "training_time_s": len(ds.train_runs) * ds.n_samples / ds.rate,
+            "twin_seeds": list(ds.twin_seeds),
+            "reconstruction": rec,
+        }
+
+    for job, res in zip(jobs, results, strict=True):
+        band = job["band"]
+        model = LSTMEstimator(config, job["normalisation"])
+        model.load_state_dict(res["state_dict"])
+        model.eval()
+        validation = {}
+        for other, ds in data.items():
+            held = list(ds.held_out)
+            feats = ds.features(config.features, ds.held_out)
+            validation[other] = {
+                f"vs_{ref}": evaluate(model, feats, getattr(ds, ref)[held], warmup=prof.warmup)
+                for ref in ("z_star", "z_true", "z_true_rel")
+            }
+        losses = res["losses"]
+        tail = max(1, len(losses) // 100)
+        metrics = {
+            "final_loss": float(np.mean(losses[-tail:])),
+            "last_loss": float(losses[-1]),
+            "epochs": prof.epochs,
+            "wall_time_s": res["wall_time"],
+            "s_per_epoch": res["wall_time"] / prof.epochs,
+            "device": res["device"],
+            "validation": validation,
+            "nrmse_vs_true_z": validation[band]["vs_z_true"],
+        }
+        ckpt = save_checkpoint(
+            out / "estimators" / f"{band}.pt",
+            model,
+            band=band,
+            train_config=train_cfg.to_dict(),
+            metrics=metrics,
+            params_digest=params.digest(),
+        )
+        png = plot_loss(
+            losses, out / "estimators" / f"{band}_loss.png", title=f"{band} ({BANDS[band]} data)"
+        )
+        report["estimators"][band] = {
+            **metrics,
+            "checkpoint": str(ckpt.relative_to(out)),
+            "loss_curve": str(png.relative_to(out)),
+        }
+    for band in BANDS:
+        own = report["estimators"][band]["validation"][band]["vs_z_true"]
+        others = [report["estimators"][b]["validation"][band]["vs_z_true"] for b in BANDS]
+        report["estimators"][band]["best_in_own_band"] = bool(own <= min(others))
+    report["wall_time_s"]["total"] = time.perf_counter() - t_start
+    atomic_write_json(out / "training.json", report)
+    return report
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    add_common(parser)
+    parser.add_argument(
+        "--plant",
+        default=None,
+        help="plant model JSON or DIR/identification.json (default: run srm identify first)",
+    )
+    parser.add_argument("--epochs", type=int, default=None, help="override the profile's epochs")
+
+
+def run(args: argparse.Namespace) -> int:
+    params = load_params(args.params)
+    plant = PlantModel.load(args.plant) if args.plant else None
+    report = run_training(
+        params, args.out, plant=plant, quick=args.quick, seed=args.seed, epochs=args.epochs
+    )
+    out = Path(args.out)
+    for band, row in report["estimators"].items():
+        v = row["validation"]
+        cells = ", ".join(f"{b} {v[b]['vs_z_true']:.3f}" for b in v)
+        print(
+            f"{band}: NRMSE vs z_true on held-out runs: {cells} "
+            f"({row['epochs']} epochs, {row['wall_time_s']:.1f} s)"
+        )
+    for band, value in report["nrmse_z_star_vs_z_true"].items():
+        print(f"{band} data: NRMSE(z*, z_true) = {value:.3f}")
+    print(f"wrote {out / 'training.json'}, {out / 'estimators'}, {out / 'data'}")
+    return 0

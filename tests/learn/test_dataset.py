@@ -1,0 +1,225 @@
+"""Eq. 5 reconstruction on a synthetic 1-DoF plant with a known z, and the data set files."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from control.plant_model import PlantModel, RestorativeMap, RodInertia
+from learn.dataset import (
+    Dataset,
+    filtered_derivative,
+    load_dataset,
+    nrmse,
+    reconstruct_hysteresis,
+    save_dataset,
+)
+
+RATE = 25.0  # Hz
+
+
+# --- the moving-average derivative -----------------------------------------------------------
+
+
+def test_filtered_derivative_is_exact_for_quadratics_and_zero_phase():
+    t = np.arange(400) / RATE
+    x = 0.3 * t**2 - t + 2.0
+    d = filtered_derivative(x, rate=RATE)
+    np.testing.assert_allclose(d[5:-5], 0.6 * t[5:-5] - 1.0, atol=1e-10)  # centred: no lag
+    np.testing.assert_allclose(d, 0.6 * t - 1.0, atol=0.3 / RATE + 1e-12)  # shrunken ends
+    # A sine comes out in phase, attenuated by the moving average's sinc gain.
+    f = 0.5  # Hz
+    s = filtered_derivative(np.sin(2 * np.pi * f * t), rate=RATE)
+    gain = np.sin(np.pi * f * 10 / RATE) / (np.pi * f * 10 / RATE)
+    np.testing.assert_allclose(
+        s[5:-5], gain * 2 * np.pi * f * np.cos(2 * np.pi * f * t[5:-5]), atol=1e-9
+    )
+
+
+def test_filtered_derivative_attenuates_noise():
+    rng = np.random.default_rng(0)
+    noise = rng.standard_normal(20_000)
+    plain = np.gradient(noise) * RATE
+    smooth = filtered_derivative(noise, rate=RATE)
+    assert np.std(smooth[5:-5]) < 0.25 * np.std(plain)
+
+
+def test_filtered_derivative_rejects_odd_window():
+    with pytest.raises(ValueError, match="window"):
+        filtered_derivative(np.zeros(30), rate=RATE, window=9)
+
+
+# --- eq. 5 on a synthetic plant ----------------------------------------------------------------
+
+
+def _synthetic_plant() -> PlantModel:
+    """A 1-DoF plant slow enough for 25 Hz sampling: M(0) = 0.0625 kg m^2, f_n about 0.9 Hz."""
+    return PlantModel(
+        inertia=RodInertia(mass_per_length=10.0, length=0.5),
+        damping=0.1,
+        restorative=RestorativeMap(
+            a=(2.0, 0.3, 0.5, 0.0, 0.0), b=(2.0, -0.2, 0.8, 0.0, 0.0), c=0.05
+        ),
+    )
+
+
+def _simulate(plant: PlantModel, duration: float = 60.0):
+    """Eq. 1 with a rate-independent hysteresis z' = 1.5 x2 - 3 |x2| z (N m), sampled at RATE."""
+
+    def tau(t):
+        return 1.0 * np.sin(2 * np.pi * 0.15 * t) + 0.5 * np.sin(2 * np.pi * 0.4 * t + 1.0)
+
+    def f(t, s):
+        x1, x2, z = s
+        acc = (tau(t) - plant.C(x1, x2) * x2 - plant.D * x2 - plant.R(x1) - z) / plant.M(x1)
+        return [x2, float(acc), 1.5 * x2 - 3.0 * abs(x2) * z]
+
+    times = np.arange(round(duration * RATE)) / RATE
+    sol = solve_ivp(f, (0.0, times[-1]), [0.0, 0.0, 0.0], t_eval=times, rtol=1e-7, atol=1e-9)
+    assert sol.success
+    x1, x2, z = sol.y
+    return times, x1, x2, z, tau(times)
+
+
+@pytest.fixture(scope="module")
+def synthetic():
+    plant = _synthetic_plant()
+    return plant, _simulate(plant)
+
+
+def test_eq5_recovers_known_z(synthetic):
+    plant, (_, x1, x2, z, tau) = synthetic
+    z_star = reconstruct_hysteresis(x1, x2, tau, plant, rate=RATE)
+    inner = slice(250, -5)  # after the start-up ringing (10 s), with the full 10-sample window
+    assert nrmse(z_star[inner], z[inner]) < 0.05
+    assert np.std(z) > 0.1  # z is a real part of the balance, not a rounding error
+
+
+def test_eq5_needs_every_term(synthetic):
+    """Leaving out the inertial or the damping term spoils the reconstruction (the test bites)."""
+    plant, (_, x1, x2, z, tau) = synthetic
+    inner = slice(250, -5)
+    good = nrmse(reconstruct_hysteresis(x1, x2, tau, plant, rate=RATE)[inner], z[inner])
+    no_inertia = PlantModel(
+        inertia=RodInertia(mass_per_length=1e-9, length=0.5),
+        damping=plant.D,
+        restorative=plant.restorative,
+    )
+    no_damping = PlantModel(inertia=plant.inertia, damping=1e-12, restorative=plant.restorative)
+    for wrong in (no_inertia, no_damping):
+        bad = nrmse(reconstruct_hysteresis(x1, x2, tau, wrong, rate=RATE)[inner], z[inner])
+        assert bad > 3 * good
+
+
+def test_eq5_checks_shapes():
+    with pytest.raises(ValueError, match="share a shape"):
+        reconstruct_hysteresis(
+            np.zeros(20), np.zeros(20), np.zeros(19), _synthetic_plant(), rate=RATE
+        )
+
+
+# --- files -----------------------------------------------------------------------------------
+
+
+def _dataset(band: str = "low_omega", seed: int = 0, runs: int = 3, n: int = 200) -> Dataset:
+    rng = np.random.default_rng(seed)
+    arr = {k: rng.standard_normal((runs, n)) for k in ("x1", "x2", "z_star", "z_true", "tau_true")}
+    arr["z_true_rel"] = arr["z_true"] + 0.1
+    command = np.repeat(rng.uniform(-2, 2, (runs, n // 40)), 40, axis=1)
+    return Dataset(
+        band=band,
+        rate=RATE,
+        gamma=0.0075,
+        command=command,
+        tau=0.0075 * command,
+        twin_seeds=tuple(range(runs)),
+        excitation_seeds=tuple(range(10, 10 + runs)),
+        held_out=(runs - 1,),
+        plant=_synthetic_plant().to_dict(),
+        params_digest="0123456789abcdef",
+        **arr,
+    )
+
+
+def test_round_trip(tmp_path):
+    ds = _dataset()
+    npz, meta = save_dataset(ds, tmp_path / "low_omega")
+    assert npz.name == "low_omega.npz" and meta.name == "low_omega.json"
+    back = load_dataset(
+        tmp_path / "low_omega.npz", band="low_omega", params_digest="0123456789abcdef"
+    )
+    for name in ("command", "tau", "x1", "x2", "z_star", "z_true", "z_true_rel", "tau_true"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(ds, name))
+    assert back.held_out == ds.held_out and back.twin_seeds == ds.twin_seeds
+    assert back.normalisation == ds.normalisation
+    assert PlantModel.from_dict(back.plant).to_dict() == ds.plant
+    info = json.loads(meta.read_text())
+    assert info["band"] == "low_omega" and info["rate"] == RATE
+    assert info["normalisation"]["response_scale"] == 1e4
+    with np.load(npz, allow_pickle=False) as f:  # plain arrays, no pickles
+        assert set(f.files) >= {"x1", "x2", "z_star", "t"}
+
+
+def test_normalisation_uses_training_runs_only():
+    ds = _dataset()
+    train = ds.features(("x1", "x2", "tau"), ds.train_runs).reshape(-1, 3)
+    np.testing.assert_allclose(ds.normalisation["mean"], train.mean(axis=0))
+    np.testing.assert_allclose(ds.normalisation["std"], train.std(axis=0))
+
+
+def test_truncated_file_fails_clearly(tmp_path):
+    npz, _ = save_dataset(_dataset(), tmp_path / "d")
+    data = npz.read_bytes()
+    npz.write_bytes(data[: len(data) // 2])
+    with pytest.raises(ValueError, match="truncated"):
+        load_dataset(tmp_path / "d")
+
+
+def test_mismatched_files_fail_clearly(tmp_path):
+    save_dataset(_dataset(seed=0), tmp_path / "a")
+    npz_b, _ = save_dataset(_dataset(seed=1), tmp_path / "b")
+    (tmp_path / "a.npz").write_bytes(npz_b.read_bytes())
+    with pytest.raises(ValueError, match="do not match"):
+        load_dataset(tmp_path / "a")
+
+
+def test_wrong_band_digest_or_missing_file(tmp_path):
+    save_dataset(_dataset(), tmp_path / "d")
+    with pytest.raises(ValueError, match="band"):
+        load_dataset(tmp_path / "d", band="high_omega")
+    with pytest.raises(ValueError, match="regenerate"):
+        load_dataset(tmp_path / "d", params_digest="ffffffffffffffff")
+    (tmp_path / "d.json").write_text('{"format": "srm-lstm-dataset/1", "band"')
+    with pytest.raises(ValueError, match="JSON"):
+        load_dataset(tmp_path / "d")
+    with pytest.raises(FileNotFoundError, match="missing"):
+        load_dataset(tmp_path / "nothing")
+
+
+def test_dataset_validates_shapes():
+    ds = _dataset()
+    with pytest.raises(ValueError, match="z_star"):
+        Dataset(**{**ds.__dict__, "z_star": ds.z_star[:, :-1]})
+    with pytest.raises(ValueError, match="held_out"):
+        Dataset(**{**ds.__dict__, "held_out": (0, 1, 2)})
+
+
+def test_transient_mask_marks_step_redraws_only():
+    ds = _dataset("low_omega")
+    mask = ds.transient_mask(before=2, after=5)
+    jumps = np.flatnonzero(np.diff(ds.command[0]) != 0) + 1
+    assert jumps.size > 0
+    for k in jumps:
+        assert mask[0, k - 2 : k + 5].all()
+    assert not mask[0, jumps[0] + 10]
+    assert not _dataset("high_omega").transient_mask().any()  # sines are continuous
+
+
+def test_tau_feature_is_the_applied_moment():
+    ds = _dataset()
+    tau = ds.features(("tau",))[..., 0]
+    np.testing.assert_array_equal(tau[:, 1:], ds.tau[:, :-1])
+    assert np.all(tau[:, 0] == 0)

@@ -1,0 +1,169 @@
+"""Training loop (seeded, masked loss, learns a hysteresis loop) and ``srm train`` on the twin."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from control.plant_model import PlantModel, RestorativeMap, RodInertia
+from learn.dataset import nrmse
+from learn.estimator import EstimatorConfig, Normalisation, load_checkpoint
+from learn.train import TrainConfig, evaluate, plot_loss, train_estimator
+
+RATE = 25.0
+
+
+def _play(x: np.ndarray, r: float) -> np.ndarray:
+    """A play (backlash) operator of half-width r along the last axis: a rate-independent loop."""
+    out = np.empty_like(x)
+    y = np.zeros(x.shape[:-1])
+    for k in range(x.shape[-1]):
+        y = np.clip(y, x[..., k] - r, x[..., k] + r)
+        out[..., k] = y
+    return out
+
+
+def _synthetic_runs(seed: int, runs: int = 4, n: int = 1500):
+    """x1 a random smooth walk (rad), x2 its rate, z = 1e-3 (x1 - play(x1)) N m: hysteretic."""
+    rng = np.random.default_rng(seed)
+    steps = rng.standard_normal((runs, n))
+    kernel = np.exp(-np.arange(60) / 15.0)
+    x1 = np.stack([np.convolve(s, kernel)[:n] for s in steps]) * 0.05
+    x2 = np.gradient(x1, 1 / RATE, axis=1)
+    z = 1e-3 * (x1 - _play(x1, 0.15))
+    feats = np.stack([x1, x2], axis=-1)
+    f = feats.reshape(-1, 2)
+    norm = Normalisation(("x1", "x2"), tuple(f.mean(0)), tuple(f.std(0)))
+    return feats, z, norm
+
+
+SMALL = TrainConfig(epochs=40, batch_size=8, window=200, warmup=20, seed=3)
+
+
+def test_training_is_reproducible_and_seeded():
+    feats, z, norm = _synthetic_runs(0)
+    a = train_estimator(feats, z, normalisation=norm, train=SMALL, progress=False)
+    b = train_estimator(feats, z, normalisation=norm, train=SMALL, progress=False)
+    c = train_estimator(
+        feats,
+        z,
+        normalisation=norm,
+        train=TrainConfig(**{**SMALL.to_dict(), "seed": 4}),
+        progress=False,
+    )
+    np.testing.assert_array_equal(a.losses, b.losses)
+    for k, v in a.model.state_dict().items():
+        assert torch.equal(v, b.model.state_dict()[k])
+    assert not np.array_equal(a.losses, c.losses)
+
+
+def test_masked_samples_do_not_count():
+    feats, z, norm = _synthetic_runs(1)
+    weight = np.ones_like(z)
+    weight[:, 300:500] = 0.0
+    garbage = z.copy()
+    garbage[:, 300:500] = 1.0  # 1000x the signal, where the weight is 0
+    a = train_estimator(feats, z, weight=weight, normalisation=norm, train=SMALL, progress=False)
+    b = train_estimator(
+        feats, garbage, weight=weight, normalisation=norm, train=SMALL, progress=False
+    )
+    np.testing.assert_allclose(a.losses, b.losses, rtol=1e-6)
+
+
+def test_learns_a_rate_independent_loop_better_than_a_constant():
+    feats, z, norm = _synthetic_runs(2, runs=6)
+    cfg = TrainConfig(epochs=400, batch_size=16, window=300, warmup=30, lr=2e-2, seed=0)
+    res = train_estimator(feats[:5], z[:5], normalisation=norm, train=cfg, progress=False)
+    assert res.losses[-20:].mean() < 0.2 * res.losses[:20].mean()
+    held = evaluate(res.model, feats[5:], z[5:], warmup=30)
+    assert held < 0.5  # the best constant predictor scores 1
+    ref = z[5:, 30:]
+    assert nrmse(np.full_like(ref, ref.mean()), ref) == pytest.approx(1.0)  # the constant's score
+
+
+def test_train_rejects_bad_shapes():
+    feats, z, norm = _synthetic_runs(0, runs=2, n=300)
+    with pytest.raises(ValueError, match="target"):
+        train_estimator(feats, z[:, :-1], normalisation=norm, train=SMALL, progress=False)
+    with pytest.raises(ValueError, match="window"):
+        train_estimator(feats[:, :100], z[:, :100], normalisation=norm, train=SMALL, progress=False)
+    with pytest.raises(ValueError, match="warmup"):
+        TrainConfig(window=100, warmup=100)
+
+
+def test_loss_curve_png(tmp_path):
+    path = plot_loss(np.geomspace(10, 0.1, 50), tmp_path / "loss.png", title="t")
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+# --- srm train on the twin -----------------------------------------------------------------
+
+
+def truth_plant(params) -> PlantModel:
+    """A plant model as good as identification can be: eq. 2 fitted to the twin's true R(x1),
+    the rod's CC inertia and the parameters' damping (a stand-in for ``srm identify``)."""
+    from twin.twin import Twin
+
+    red = Twin(params).reduction
+    x = np.linspace(-2.0, 2.0, 81)
+    design = np.zeros((x.size, 11))
+    neg = x <= 0
+    for p in range(1, 6):
+        design[neg, p - 1] = x[neg] ** p
+        design[~neg, 4 + p] = x[~neg] ** p
+    design[:, 10] = 1.0
+    coef, *_ = np.linalg.lstsq(design, red.R(x), rcond=None)
+    inertia = RodInertia(
+        mass_per_length=params.mass_per_length,
+        length=params.geometry.length,
+        rotary_per_length=params.material.density * params.second_moment,
+    )
+    return PlantModel(
+        inertia=inertia,
+        damping=params.material.damping,
+        restorative=RestorativeMap(
+            a=tuple(map(float, coef[:5])), b=tuple(map(float, coef[5:10])), c=float(coef[10])
+        ),
+    )
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    from experiments.cli import main
+    from twin.params import load_params
+
+    out = tmp_path_factory.mktemp("train")
+    params = load_params()
+    plant_path = out / "plant.json"
+    truth_plant(params).save(plant_path)
+    rc = main(["train", "--out", str(out), "--quick", "--seed", "1", "--plant", str(plant_path)])
+    assert rc == 0
+    return out, json.loads((out / "training.json").read_text())
+
+
+@pytest.mark.slow
+def test_srm_train_writes_its_files(trained):
+    out, report = trained
+    for band in ("low_omega", "high_omega"):
+        assert (out / "estimators" / f"{band}.pt").exists()
+        assert (out / "estimators" / f"{band}_loss.png").exists()
+        assert (out / "data" / f"{band}.npz").exists() and (out / "data" / f"{band}.json").exists()
+        row = report["estimators"][band]
+        assert set(row["validation"]) == {"low_omega", "high_omega"}
+        for cell in row["validation"].values():
+            assert {"vs_z_star", "vs_z_true", "vs_z_true_rel"} <= set(cell)
+        assert row["epochs"] == report["profile"]["epochs"] and row["wall_time_s"] > 0
+        assert np.isfinite(row["final_loss"])
+        assert np.isfinite(report["nrmse_z_star_vs_z_true"][band])
+        ckpt = load_checkpoint(out / "estimators" / f"{band}.pt", config=EstimatorConfig())
+        assert ckpt.band == band and ckpt.metrics["validation"] == row["validation"]
+
+
+@pytest.mark.slow
+def test_high_omega_estimator_beats_a_constant_on_held_out_sines(trained):
+    """Held-out sine runs: NRMSE vs z_true at least 50% below the best constant predictor's 1."""
+    _, report = trained
+    assert report["estimators"]["high_omega"]["validation"]["high_omega"]["vs_z_true"] < 0.5
