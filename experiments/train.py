@@ -40,15 +40,31 @@ class Profile:
     window: int  # samples per training window
     batch_size: int
     warmup: int  # samples per window (and per held-out run) left out of the loss / metrics
+    lr: float  # Adam initial learning rate (cosine decay to 5%)
 
 
 # Default: 5 x 4 min = 20 min of training data per band (about 300 step redraws, 300 sine half
 # periods), plus 2 x 4 min held out; 5000 epochs of 60 windows of 20 s (Table I).
 DEFAULT = Profile(
-    n_runs=7, n_held_out=2, duration=240.0, epochs=5000, window=500, batch_size=60, warmup=50
+    n_runs=7,
+    n_held_out=2,
+    duration=240.0,
+    epochs=5000,
+    window=500,
+    batch_size=60,
+    warmup=50,
+    lr=1e-2,
 )
+# Quick: 2 x 90 s training runs and 1 held out per band, 800 shorter epochs at a higher rate.
 QUICK = Profile(
-    n_runs=3, n_held_out=1, duration=60.0, epochs=300, window=250, batch_size=30, warmup=50
+    n_runs=3,
+    n_held_out=1,
+    duration=90.0,
+    epochs=800,
+    window=250,
+    batch_size=30,
+    warmup=50,
+    lr=2e-2,
 )
 FEATURES = ("x1", "x2")  # Table I
 
@@ -137,6 +153,7 @@ def run_training(
         batch_size=prof.batch_size,
         window=prof.window,
         warmup=prof.warmup,
+        lr=prof.lr,
         seed=seed,
     )
     jobs = []

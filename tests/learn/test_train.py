@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from control.plant_model import PlantModel, RestorativeMap, RodInertia
-from learn.dataset import nrmse
+from learn.dataset import load_dataset, nrmse
 from learn.estimator import EstimatorConfig, Normalisation, load_checkpoint
 from learn.train import TrainConfig, evaluate, plot_loss, train_estimator
 
@@ -160,6 +160,16 @@ def test_srm_train_writes_its_files(trained):
         assert np.isfinite(report["nrmse_z_star_vs_z_true"][band])
         ckpt = load_checkpoint(out / "estimators" / f"{band}.pt", config=EstimatorConfig())
         assert ckpt.band == band and ckpt.metrics["validation"] == row["validation"]
+        ds = load_dataset(out / "data" / band, band=band, params_digest=report["params_digest"])
+        assert len(set(ds.twin_seeds)) == ds.n_runs  # independent runs
+        assert ds.held_out == tuple(report["data"][band]["held_out"])
+
+
+@pytest.mark.slow
+def test_eq5_resolves_the_sine_data(trained):
+    """Sines excite no ringing, so eq. 5 at 25 Hz reconstructs z (the step data see the report)."""
+    _, report = trained
+    assert report["nrmse_z_star_vs_z_true"]["high_omega"] < 0.35
 
 
 @pytest.mark.slow
@@ -167,3 +177,19 @@ def test_high_omega_estimator_beats_a_constant_on_held_out_sines(trained):
     """Held-out sine runs: NRMSE vs z_true at least 50% below the best constant predictor's 1."""
     _, report = trained
     assert report["estimators"]["high_omega"]["validation"]["high_omega"]["vs_z_true"] < 0.5
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(
+    strict=True,
+    reason=(
+        "default twin: the rod rings near 5.5 Hz with damping ratio ~0.03 for most of each 3 s "
+        "dwell; eq. 5 at 25 Hz (10-sample moving average) cannot resolve that inertial moment, "
+        "so z* of the step data is mostly ringing artefacts (NRMSE(z*, z_true) ~5) and an "
+        "estimator trained on it cannot beat a constant. Remove this mark when the twin changes."
+    ),
+)
+def test_low_omega_estimator_beats_a_constant_on_held_out_steps(trained):
+    """Held-out step runs: NRMSE vs z_true at least 50% below the best constant predictor's 1."""
+    _, report = trained
+    assert report["estimators"]["low_omega"]["validation"]["low_omega"]["vs_z_true"] < 0.5
