@@ -1,0 +1,64 @@
+"""`srm reproduce --quick` end to end: every file of the contract, loadable, and stage reuse."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from experiments.cli import main
+
+FIGURES = (
+    "fig2_hysteresis_loop.png",
+    "fig3_classifier.png",
+    "fig4_single_modal_ki4.png",
+    "fig5_single_modal_ki10.png",
+    "fig6_multi_modal.png",
+    "fig7_z_estimates.png",
+)
+
+
+@pytest.fixture(scope="module")
+def quick_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("reproduce")
+    assert main(["reproduce", "--out", str(out), "--quick", "--seed", "0"]) == 0
+    return out
+
+
+@pytest.mark.slow
+def test_reproduce_quick_writes_the_contract(quick_run):
+    out = quick_run
+    results = json.loads((out / "results.json").read_text())
+    assert set(results["tables"]) == {"ki_4", "ki_10"}
+    assert set(results["tables"]["ki_4"]) == {"baseline", "low_omega", "high_omega", "multi_modal"}
+    assert set(results["tables"]["ki_10"]) == {"baseline", "low_omega", "high_omega"}
+    for table in results["tables"].values():
+        for row in table.values():
+            assert set(row) == {"step", "sine", "all"}
+            assert all(v is None or (math.isfinite(v) and v >= 0) for v in row.values())
+    for band in ("low_omega", "high_omega"):
+        assert math.isfinite(results["estimators"][band]["nrmse_vs_true_z"])
+    assert set(results["reductions"]) == {
+        "multi_modal_vs_baseline_sine_ki_4",
+        "multi_modal_vs_baseline_sine_ki_10",
+    }
+    assert results["paper"]["reductions"]["multi_modal_vs_baseline_sine_ki_4"] == 0.461
+    assert results["config"]["quick"] is True
+    assert all(isinstance(f["reproduced"], bool) for f in results["findings"])
+    md = (out / "results.md").read_text()
+    assert "Table II" in md and "Table III" in md and "46.1%" in md
+    for name in FIGURES:
+        assert (out / name).stat().st_size > 10_000, name
+    assert (out / "recording.rrd").stat().st_size > 0
+    assert (out / "estimators" / "low_omega.pt").exists()
+
+
+@pytest.mark.slow
+def test_reproduce_reuses_stages_whose_inputs_match(quick_run, capsys):
+    out = quick_run
+    before = (out / "identification.json").stat().st_mtime_ns
+    assert main(["reproduce", "--out", str(out), "--quick", "--seed", "0"]) == 0
+    printed = capsys.readouterr().out
+    assert "identify: reusing" in printed and "train: reusing" in printed
+    assert (out / "identification.json").stat().st_mtime_ns == before
