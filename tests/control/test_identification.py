@@ -21,10 +21,13 @@ from control.identification import (
     estimate_noise,
     fit_envelope_decay,
     fit_restorative,
+    floor_reached,
     hold_until_settled,
     identify,
     noise_at_rest,
     nominal_inertia,
+    oscillation_amplitude,
+    record_free_decay,
     restorative_slope,
 )
 from control.plant_model import PlantModel, RestorativeMap, RodInertia
@@ -121,6 +124,103 @@ def test_envelope_fit_rejects_a_record_cut_before_the_decay():
         fit_envelope_decay(t, x)
 
 
+def test_oscillation_amplitude_of_a_sinusoid_in_noise_on_a_creeping_rest():
+    rng = np.random.default_rng(11)
+    n = np.arange(1500)  # 3 s at 500 Hz, 15 periods of 5 Hz
+    creep = 0.2 + 1e-5 * n  # a slowly creeping rest angle (rad)
+    noise = 1.7e-3
+    x = creep + 0.01 * np.sin(2 * math.pi * 5 * n / 500) + noise * rng.standard_normal(n.size)
+    assert oscillation_amplitude(x, noise) == pytest.approx(0.01, rel=0.05)
+    assert oscillation_amplitude(creep + noise * rng.standard_normal(n.size), noise) < noise
+
+
+def test_floor_is_reached_only_once_the_oscillation_has_sunk_into_the_noise():
+    rng = np.random.default_rng(12)
+    t, x, sigma, _ = free_decay(
+        8.67e-6, 1.3e-5, 0.0129, x0=0.2, rest=-0.2, rate=500, duration=12.0, noise=1.7e-3,
+        rng=rng,
+    )  # fmt: skip
+    hit = next(i for i in range(200, t.size, 50) if floor_reached(x[:i], 500, 1.7e-3))
+    # Not before the envelope is down to about the noise std, and not long after it.
+    assert 0.2 * math.exp(-sigma * t[hit]) < 1.7e-3
+    assert 0.2 * math.exp(-sigma * (t[hit] - 1.5)) > 1.7e-3
+
+
+class Oscillator:
+    """A black box for the decay experiment: M x'' + D x' + K x = gamma A (A in bar, held over
+    each sample at ``rate``, exact ZOH), about a rest angle, with sensor noise on x1."""
+
+    def __init__(self, *, m=8.67e-6, d=1.3e-5, k=0.0129, gamma=0.0075, rate=500.0, seed=0):
+        from scipy.linalg import expm
+
+        self.gamma, self.rate, self.seed = gamma, rate, seed
+        ac = np.array([[0.0, 1.0, 0.0], [-k / m, -d / m, gamma / m], [0.0, 0.0, 0.0]])
+        big = expm(ac / rate)
+        self.ad, self.bd = big[:2, :2], big[:2, 2]
+        self.sigma, self.noise = d / (2 * m), 1.7e-3
+        self.reset()
+
+    def reset(self):
+        from twin.sensors import Measurement
+
+        self.rng = np.random.default_rng(self.seed)
+        self.s = np.array([0.1, 0.0])  # starts away from rest: it rings first, as the twin sags
+        self.k = 0
+        return Measurement(0.0, -0.2 + self.s[0], 0.0)
+
+    def step(self, command):
+        from twin.sensors import Measurement
+
+        self.s = self.ad @ self.s + self.bd * command
+        self.k += 1
+        x1 = -0.2 + self.s[0] + self.noise * self.rng.standard_normal()
+        return Measurement(self.k / self.rate, x1, 0.0)
+
+
+def test_a_hard_knock_is_resized_to_the_target_swing():
+    box = Oscillator()
+    cfg = DecayConfig(pulse_command=2.0, target_amplitude=0.2)
+    rec = record_free_decay(box, sample_rate=500.0, config=cfg)
+    assert rec.attempts >= 2 and abs(rec.command) < 2.0
+    assert 0.2 / cfg.amplitude_tolerance <= rec.peak <= 0.2 * cfg.amplitude_tolerance
+    assert rec.noise == pytest.approx(1.7e-3, rel=0.15)
+    fit = fit_envelope_decay(rec.t, rec.x1)
+    assert fit.sigma == pytest.approx(box.sigma, rel=0.03)
+    # The record ends at rest: its tail holds no oscillation above the noise.
+    tail = rec.x1[-round(0.2 * rec.x1.size) :]
+    assert oscillation_amplitude(tail, rec.noise) < 2 * rec.noise
+
+
+def test_a_knock_too_weak_for_the_command_limit_is_lengthened():
+    box = Oscillator(gamma=0.0075 / 20)  # 20 x less moment per bar
+    cfg = DecayConfig(pulse_command=2.0, pulse_duration=0.01, target_amplitude=0.2)
+    rec = record_free_decay(box, sample_rate=500.0, config=cfg)
+    assert rec.command == 2.0 and rec.duration > 0.01
+    f_d = math.sqrt(0.0129 / 8.67e-6 - box.sigma**2) / (2 * math.pi)  # Hz, damped frequency
+    assert rec.duration <= 1.01 * 0.5 / f_d  # at most half the measured period
+    first = box.gamma * 2.0 * 0.01 / math.sqrt(0.0129 * 8.67e-6)  # rad, the 10 ms knock's swing
+    assert rec.peak > 4 * first
+
+
+def test_the_record_length_follows_the_decay_rate():
+    lengths = {}
+    for d in (1.3e-5, 2.6e-5):
+        box = Oscillator(d=d)
+        rec = record_free_decay(box, sample_rate=500.0, config=DecayConfig())
+        lengths[d] = rec.t[-1]
+        assert fit_envelope_decay(rec.t, rec.x1).sigma == pytest.approx(box.sigma, rel=0.03)
+    # Twice the damping, about half the time to reach the noise floor.
+    assert 1.6 < lengths[1.3e-5] / lengths[2.6e-5] < 2.4
+
+
+def test_a_decay_that_never_reaches_the_noise_raises_naming_the_maximum():
+    box = Oscillator(d=0.0)  # no damping: it rings forever
+    with pytest.raises(IdentificationError, match=r"max_record_time = 3\.0 s"):
+        record_free_decay(
+            box, sample_rate=500.0, config=DecayConfig(max_record_time=3.0, max_pulses=1)
+        )
+
+
 def _regressors(x):
     p = x[:, None] ** np.arange(1, 6)
     neg = (x <= 0)[:, None]
@@ -210,6 +310,14 @@ def test_sweep_config_grid_and_validation():
         SweepConfig(tolerance=-1.0)
     with pytest.raises(ValueError, match="pulse_duration"):
         DecayConfig(pulse_duration=-0.1)
+    with pytest.raises(ValueError, match="target_amplitude"):
+        DecayConfig(target_amplitude=0.0)
+    with pytest.raises(ValueError, match="max_command"):
+        DecayConfig(pulse_command=3.0, max_command=2.0)
+    with pytest.raises(ValueError, match="tail_fraction"):
+        DecayConfig(tail_fraction=0.6)
+    with pytest.raises(ValueError, match="record_time"):
+        DecayConfig(record_time=0.0)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -247,7 +355,7 @@ def _r_error(idn, red):
 def test_damping_is_recovered_without_hysteresis(no_hysteresis):
     idn, red = no_hysteresis
     assert idn.damping.fit.r2 > 0.98
-    assert idn.damping.sample_rate >= 250.0  # a high-speed record resolves the ~10 Hz mode
+    assert idn.damping.sample_rate >= 250.0  # a high-speed record resolves the ~5 Hz mode
     assert idn.plant.D == pytest.approx(red.D, rel=0.05)
 
 
@@ -266,13 +374,16 @@ def test_cc_inertia_agrees_with_the_twins_projected_inertia(no_hysteresis):
 
 
 def test_hysteresis_opens_the_loop_into_two_branches(no_hysteresis, with_hysteresis):
-    closed, _ = no_hysteresis
+    closed = no_hysteresis[0].sweep
     loop = with_hysteresis[0].sweep
     inner = np.abs(loop.command) < 1.5  # away from the shared turning points
     gap = loop.branch_gap[inner]
-    # The descending branch lies above the ascending one, far beyond the settling resolution.
-    assert np.all(gap > 5 * loop.tolerance)
-    assert np.mean(np.abs(closed.sweep.branch_gap[inner])) < 0.05 * np.mean(gap)
+    # The descending branch lies above the ascending one, far beyond the resolution of the
+    # procedure: the largest gap that the same sweep (same noise, same settling) shows on the
+    # hysteresis-free twin.
+    resolution = float(np.max(np.abs(closed.branch_gap[inner])))
+    assert np.all(gap > 10 * resolution), (gap.min(), resolution)
+    assert np.mean(np.abs(closed.branch_gap[inner])) < 0.05 * np.mean(gap)
 
 
 def test_identified_model_stays_close_with_hysteresis(with_hysteresis):
