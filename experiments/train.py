@@ -80,6 +80,7 @@ def _train_job(job: dict[str, Any]) -> dict[str, Any]:
         train=job["train"],
         progress=job["progress"],
         desc=job["band"],
+        position=job["position"],
     )
     return {
         "state_dict": res.model.state_dict(),
@@ -157,7 +158,7 @@ def run_training(
         seed=seed,
     )
     jobs = []
-    for band, ds in data.items():
+    for position, (band, ds) in enumerate(data.items()):
         runs = list(ds.train_runs)
         jobs.append(
             {
@@ -169,6 +170,7 @@ def run_training(
                 "config": config,
                 "train": train_cfg,
                 "progress": progress,
+                "position": position,
             }
         )
     parallel = not torch.cuda.is_available() and (os.cpu_count() or 1) >= 2

@@ -85,6 +85,7 @@ def train_estimator(
     weight: np.ndarray | None = None,
     progress: bool = True,
     desc: str = "train",
+    position: int = 0,
 ) -> TrainResult:
     """Fit hat z to ``target`` (N m) on runs of ``features`` (runs, samples, n_features).
 
@@ -92,6 +93,7 @@ def train_estimator(
     (e.g. the step transients of ``Dataset.transient_mask``).
 
     Seeded and deterministic: the same inputs and ``train.seed`` give the same weights on a device.
+    torch's thread count and determinism flag are restored on return.
     """
     features = np.asarray(features, dtype=np.float32)
     target = np.asarray(target, dtype=np.float32)
@@ -101,7 +103,7 @@ def train_estimator(
         )
     if target.shape != features.shape[:2]:
         raise ValueError(f"target must be {features.shape[:2]}, got {target.shape}")
-    n_runs, n_samples, _ = features.shape
+    n_samples = features.shape[1]
     weight = np.ones(target.shape, np.float32) if weight is None else np.asarray(weight, np.float32)
     if weight.shape != target.shape:
         raise ValueError(f"weight must be {target.shape}, got {weight.shape}")
@@ -109,9 +111,30 @@ def train_estimator(
         raise ValueError(f"runs have {n_samples} samples, fewer than window={train.window}")
 
     device = _device(train.device)
+    threads, deterministic = torch.get_num_threads(), torch.are_deterministic_algorithms_enabled()
     torch.set_num_threads(train.threads or os.cpu_count() or 1)
-    torch.manual_seed(train.seed)
     torch.use_deterministic_algorithms(True, warn_only=device.type == "cuda")
+    bar_args = {"desc": desc, "position": position, "enabled": progress}
+    try:
+        return _fit(features, target, weight, normalisation, config, train, device, bar_args)
+    finally:
+        torch.set_num_threads(threads)
+        torch.use_deterministic_algorithms(deterministic)
+
+
+def _fit(
+    features: np.ndarray,
+    target: np.ndarray,
+    weight: np.ndarray,
+    normalisation: Normalisation,
+    config: EstimatorConfig,
+    train: TrainConfig,
+    device: torch.device,
+    bar_args: dict[str, Any],
+) -> TrainResult:
+    """The optimisation loop of ``train_estimator`` (inputs already checked)."""
+    n_runs, n_samples, _ = features.shape
+    torch.manual_seed(train.seed)
     rng = np.random.default_rng(train.seed)
 
     model = LSTMEstimator(config, normalisation).to(device)
@@ -125,7 +148,7 @@ def train_estimator(
     offsets = torch.arange(train.window, device=device)
     losses = np.empty(train.epochs)
 
-    bar = _progress(train.epochs, desc=desc, enabled=progress)
+    bar = _progress(train.epochs, **bar_args)
     t0 = time.perf_counter()
     for epoch in range(train.epochs):
         runs = torch.from_numpy(rng.integers(0, n_runs, train.batch_size)).to(device)
@@ -152,12 +175,14 @@ def train_estimator(
     return TrainResult(model=model.cpu().eval(), losses=losses, wall_time=wall, device=device.type)
 
 
-def _progress(total: int, *, desc: str, enabled: bool):
+def _progress(total: int, *, desc: str, position: int, enabled: bool):
     if not enabled:
         return None
     from tqdm.auto import tqdm
 
-    return tqdm(total=total, desc=desc, unit="epoch", leave=False, mininterval=0.5)
+    return tqdm(
+        total=total, desc=desc, unit="epoch", leave=False, mininterval=0.5, position=position
+    )
 
 
 def evaluate(model: LSTMEstimator, features: np.ndarray, ref: np.ndarray, *, warmup: int) -> float:
