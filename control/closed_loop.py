@@ -432,7 +432,7 @@ def setpoint_stability_on_twin(
     oracle: bool = False,
     seed: int = 0,
     contraction: float = 0.8,
-    floor: float = 2.0e-3,
+    band: float = 0.02,
 ) -> StabilityCheck:
     """Paper gains (Section V) holding a set point on a noise-free twin sensed at ``rate`` Hz.
 
@@ -441,7 +441,10 @@ def setpoint_stability_on_twin(
     as its model (perfect identification: the stability of the gains, not of a model error) and
     hat z = 0 (baseline) or the true z (``oracle``, test/diagnostic only). Stable: the run
     finishes and max |e1| over the last quarter is below ``contraction`` x that over the second
-    quarter, or below ``floor`` rad (converged).
+    quarter, or inside the settling band ``band`` x |level| (converged; 2 %: the usual settling
+    band). The band, not a contraction, decides once the loop has converged early: kappa (eq. 7b,
+    a relay of size rho2 once |s| > eps) sampled at the control rate leaves a bounded limit cycle
+    of about 1-2 mrad on the default twin, which no longer shrinks.
     """
     from twin.params import load_params
     from twin.twin import SimulationDiverged, Twin
@@ -466,7 +469,7 @@ def setpoint_stability_on_twin(
     e = np.abs(res.error)
     q = e.size // 4
     early, late = float(e[q : 2 * q].max()), float(e[3 * q :].max())
-    stable = late < contraction * early or late < floor
+    stable = late < contraction * early or late < band * abs(level)
     return StabilityCheck(
         float(rate), k_I, name, bool(stable), early, late, res.saturated_fraction, False
     )
@@ -572,19 +575,29 @@ class RateFinding:
 def paper_gains_rate_finding() -> RateFinding:
     """The finding for models/srm.toml (measured with ``lowest_stable_rate`` on the twin).
 
+    Re-measured on the 100 mm rod (E = 5e5 Pa, hysteretic stiffness 0.25 E I, 20 ms regulators).
     With k_P = 1e3, k_D = 1, rho1 = 1e3, rho2 = 1, s = e2 + 100 e1 and k_I = 4 or 10, a 0.3 rad set
-    point held for 20 s on the noise-free twin contracts at every tested rate (10, 12.5, 20, 25,
-    50 Hz), baseline and oracle alike (at 25 Hz, k_I = 4: max |e1| 0.101 rad over 5-10 s ->
-    0.015 rad over 15-20 s with hat z = 0, -> 8e-5 rad with the oracle), and the combined
-    reference runs bounded without saturating (also with a 1-5 ms regulator lag instead of 50).
+    point held for 20 s on the noise-free twin is held at every tested rate (10, 12.5, 20, 25,
+    50 Hz), baseline and oracle alike. At 25 Hz, k_I = 4: max |e1| 0.011 rad over 5-10 s ->
+    0.0013 rad over 15-20 s with hat z = 0; with the oracle 5e-4 -> 1.5e-3 rad, and k_I = 10
+    2.7e-3 -> 2.3e-3 rad (baseline). Those last errors no longer shrink: the loop has converged
+    within about 5 s into a bounded limit cycle of 1-2 mrad that kappa (eq. 7b, a relay of size
+    rho2 sampled at 25 Hz) keeps up; with kappa switched off (rho2 -> 0) the same runs contract
+    to below 1e-5 rad (oracle) and at 0.986 per sample (baseline). Hence the 2 % settling band of
+    ``setpoint_stability_on_twin``. On the combined reference (paper Fig. 6), with the twin's true
+    reduction as the model, the paper's law runs bounded without saturating: baseline RMSE
+    0.085 rad (k_I = 4) and 0.066 rad (k_I = 10), the oracle 0.030 and 0.027 rad, max |tau|
+    0.0141 N m of the 0.0149 N m limit; likewise with a 5 or 50 ms regulator lag instead of 20.
 
-    The gains are not aggressive for this plant because its own stiffness dominates: K/M = 7e3
-    1/s^2 > k_P = 1e3, so the feedback moment M k_P |e1| is small beside the cancelled R(x1), and
-    the 50 ms regulator lag acting on that cancellation adds an effective damping lag K/M = 350
-    1/s >> k_D = 1. The linearised sampled loop has spectral radius 0.979 at 25 Hz (0.983 with no
-    regulator lag), set by the slow integral pole near -0.5 rad/s; it loses stability only for
-    model errors (hat K > 1.5 K, or hat M > about 20 M). The experiments therefore keep the
-    sensor rate, 25 Hz, as the control rate.
+    The feedback now matters: K/M = 1.49e3 1/s^2 (K = E I / L = 0.0129 N m/rad, M = 8.67e-6
+    kg m^2) is of the order of k_P = 1e3 (on the 60 mm rod K/M = 7e3 made the feedback moment
+    small beside the cancelled R(x1)). The linearised sampled loop has spectral radius 0.984 at
+    25 Hz (0.984 with no regulator lag, 0.983 with 50 ms; 0.959 at 10 Hz, 0.992 at 50 Hz), set by
+    the slow integral pole (time constant about 2.4 s); the rod's own pair near 38.7 rad/s sits at
+    |z| = 0.75. It loses stability for model errors: hat K > 1.66 K (the over-cancelled spring,
+    (hat K - K) / M, outweighs k_P: net negative stiffness) or hat M > 1.63 M (the feedback, scaled
+    by hat M / M, drives the 38.7 rad/s pair out of the unit circle; on the 60 mm rod it took
+    hat M > 20 M). The experiments keep the sensor rate, 25 Hz, as the control rate.
     """
     return RateFinding(
         stable_at_sensor_rate=True,
@@ -592,8 +605,12 @@ def paper_gains_rate_finding() -> RateFinding:
         lowest_stable_rate_tested=10.0,
         rates_tested=(10.0, 12.5, 20.0, 25.0, 50.0),
         recommended_control_rate=25.0,
-        spectral_radius_25hz=0.979,
-        note="paper gains stable on the twin at the 25 Hz sensor rate; no higher rate needed",
+        spectral_radius_25hz=0.984,
+        note=(
+            "paper gains hold a set point on the twin at the 25 Hz sensor rate (into a 1-2 mrad "
+            "kappa limit cycle); unstable for hat K > 1.66 K or hat M > 1.63 M; no higher rate "
+            "needed"
+        ),
     )
 
 

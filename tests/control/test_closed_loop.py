@@ -22,21 +22,27 @@ from control.closed_loop import (
     setpoint_stability_on_twin,
 )
 from control.estimators import LearnedEstimator, ZeroEstimator
+from control.identification import nominal_inertia
 from control.plant_model import PlantModel, RestorativeMap, RodInertia
 from control.references import concatenate, sine_reference, step_reference
 from learn.estimator import EstimatorConfig, LSTMEstimator, Normalisation, StreamingEstimator
 from twin.params import load_params
 from twin.twin import Twin
 
-K = 0.0129  # N m/rad, E I / L of models/srm.toml's rod
-M0 = 1.853e-6  # kg m^2, its CC inertia at x1 = 0
+P = load_params()  # models/srm.toml
+K = P.bending_stiffness / P.geometry.length  # N m/rad, E I / L of its rod
+M0 = float(nominal_inertia(P).M(0.0))  # kg m^2, its CC inertia at x1 = 0
+D = P.material.damping  # N m s/rad
+# N m, the gravity moment of a uniform CC arc clamped horizontally, at x1 = 0: mu g L^2 / 6
+G0 = P.mass_per_length * P.mounting.gravity * P.geometry.length**2 / 6
 
 
-def linear_model(stiffness: float = K, *, damping: float = 1.9e-5) -> PlantModel:
+def linear_model(stiffness: float = K, *, damping: float = D, offset: float = 0.0) -> PlantModel:
+    """The CC rod of models/srm.toml with R = stiffness x1 + offset (beam theory, no twin run)."""
     return PlantModel(
-        inertia=RodInertia(mass_per_length=0.1716, length=0.06),
+        inertia=nominal_inertia(P),
         damping=damping,
-        restorative=RestorativeMap(a=(stiffness, 0, 0, 0, 0), b=(stiffness, 0, 0, 0, 0), c=0.0),
+        restorative=RestorativeMap(a=(stiffness, 0, 0, 0, 0), b=(stiffness, 0, 0, 0, 0), c=offset),
     )
 
 
@@ -66,7 +72,8 @@ def test_every_scheme_same_seed_same_trajectory(scheme: str, plant_kind: str) ->
     """dm_control's suite invariant: same seed -> same trajectory; finite, declared shapes."""
     rate = 25.0
     ref = short_reference(rate)
-    model = linear_model()
+    # The rod of models/srm.toml; the twin's also sags under gravity (R(0) = mu g L^2 / 6).
+    model = linear_model(offset=G0 if plant_kind == "twin" else 0.0)
     runs = []
     for _ in range(2):
         if plant_kind == "twin":
@@ -90,7 +97,12 @@ def test_every_scheme_same_seed_same_trajectory(scheme: str, plant_kind: str) ->
         assert np.all(np.isfinite(va)), name
         assert np.array_equal(va, vb), name
     assert np.array_equal(a.mode, b.mode)
-    assert np.all(np.abs(a.tau_applied) <= a.tau_applied.max())
+    # The applied moment is the law's, clipped to the actuator's range.
+    assert np.array_equal(a.tau_applied, np.clip(a.tau, -plant.tau_limit, plant.tau_limit))
+    assert np.all(np.abs(a.tau_applied) <= plant.tau_limit)
+    # With a model of the right rod the loop tracks: the integrator never winds up to rho1.
+    assert np.abs(a.xi).max() < 0.5 * BaselineGains().rho1
+    assert a.rmse() < 0.1
     if scheme == "baseline":
         assert np.all(a.z_hat == 0.0)
     if scheme == "multi_modal":
@@ -148,29 +160,39 @@ def test_paper_gains_hold_a_set_point_on_the_twin_at_the_sensor_rate() -> None:
 
 
 def test_linearised_loop_agrees_with_simulation() -> None:
-    """The sampled-loop eigenvalues predict the 1-DoF simulation: stable with hat K = K,
-    unstable with hat K = 1.6 K (the cancellation then over-compensates the spring)."""
-    p = load_params()
-    common = {"inertia": M0, "stiffness": K, "damping": 1.9e-5, "regulator_lag": 0.05}
-    rho_ok = linearised_loop_spectral_radius(25.0, **common, velocity_cutoff=4.0)
+    """The sampled-loop eigenvalues predict the 1-DoF simulation of models/srm.toml's rod: stable
+    with hat K = K, contracting at the predicted rate; unstable with hat K = 2 K (the cancellation
+    then over-compensates the spring by more than k_P M: a net negative stiffness)."""
+    lag = P.pneumatics.regulator_time_constant
+    cutoff = P.sensor.velocity_cutoff
+    common = {"inertia": M0, "stiffness": K, "damping": D, "regulator_lag": lag}
+    rho_ok = linearised_loop_spectral_radius(25.0, **common, velocity_cutoff=cutoff)
     rho_bad = linearised_loop_spectral_radius(
-        25.0, **common, velocity_cutoff=4.0, model_stiffness=1.6 * K
+        25.0, **common, velocity_cutoff=cutoff, model_stiffness=2.0 * K
     )
     assert rho_ok < 1.0 < rho_bad
     assert rho_ok == pytest.approx(paper_gains_rate_finding().spectral_radius_25hz, abs=2e-3)
-    assert p.pneumatics.regulator_time_constant == 0.05
     ref = step_reference([0.2], dwell=20.0, rate=25.0)
-    runs = []
-    for k_hat in (K, 1.6 * K):
-        plant = OneDofPlant(linear_model(), rate=25.0, substeps=20, lag=0.05)
+
+    def run(k_hat: float, gains: BaselineGains) -> object:
+        plant = OneDofPlant(linear_model(), rate=25.0, substeps=20, lag=lag)
         ctl = TrackingController(
-            BaselineController(linear_model(k_hat), rate=25.0), ZeroEstimator()
+            BaselineController(linear_model(k_hat), gains, rate=25.0), ZeroEstimator()
         )
-        runs.append(run_closed_loop(plant, ctl, ref, abort_angle=3.0))
-    ok, bad = runs
-    e = np.abs(ok.error)
-    assert not ok.diverged and e[-100:].max() < 0.5 * e[100:200].max()  # contracts
-    assert bad.diverged  # leaves +-3 rad
+        return run_closed_loop(plant, ctl, ref, abort_angle=3.0)
+
+    # The linearisation leaves out kappa (7b): so does this run (rho2 -> 0). Its error contracts
+    # by rho_ok per sample, 200 samples apart.
+    linear = BaselineGains(rho2=1e-9)
+    e = np.abs(run(K, linear).error)
+    measured = (e[300:350].max() / e[100:150].max()) ** (1 / 200)
+    assert measured == pytest.approx(rho_ok, abs=2e-3)
+    assert run(2.0 * K, linear).diverged  # leaves +-3 rad
+    # With the paper's kappa the error settles into its bounded relay limit cycle, inside the 2 %
+    # band of the step, and the model error still diverges.
+    paper = run(K, BaselineGains())
+    assert not paper.diverged and np.abs(paper.error[-100:]).max() < 0.02 * 0.2
+    assert run(2.0 * K, BaselineGains()).diverged
 
 
 def test_make_controller_and_loop_errors() -> None:
