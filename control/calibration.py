@@ -64,6 +64,7 @@ class Branch:
     name: str  # "ascending" or "descending"
     input: np.ndarray  # (n,) bar or N m
     x1: np.ndarray  # (n,) rad
+    hold: np.ndarray | None = None  # (n,) samples held at each point, where the record says
 
     def __post_init__(self) -> None:
         if self.name not in BRANCHES:
@@ -77,6 +78,14 @@ class Branch:
                 f"{self.name} branch: input and x1 must be 1-D of equal length, got shapes "
                 f"{u.shape} and {x.shape}"
             )
+        if self.hold is not None:
+            h = np.asarray(self.hold, dtype=float)
+            if h.shape != u.shape or not np.all((h >= 1) & (h == np.round(h))):
+                raise StaticMapError(
+                    f"{self.name} branch: hold must hold one whole number of samples >= 1 per "
+                    f"point ({u.size}), got {np.asarray(self.hold).tolist()[:5]}..."
+                )
+            object.__setattr__(self, "hold", h.astype(int))
         if u.size < MIN_BRANCH_POINTS:
             raise StaticMapError(
                 f"{self.name} branch: expected at least {MIN_BRANCH_POINTS} points, got {u.size}"
@@ -106,6 +115,7 @@ class StaticMap:
     input_kind: str  # "command" (bar) or "moment" (N m)
     branches: tuple[Branch, Branch]
     source: str = ""
+    protocol: SweepProtocol | None = None  # how it was recorded, where the file says
 
     def __post_init__(self) -> None:
         if self.input_kind not in INPUT_KINDS:
@@ -161,18 +171,23 @@ class StaticMap:
         out = []
         for b in self.branches:
             idx = np.unique(np.r_[np.arange(0, b.x1.size, every), b.x1.size - 1])
-            out.append(Branch(b.name, b.input[idx], b.x1[idx]))
-        return StaticMap(self.input_kind, (out[0], out[1]), source=self.source)
+            hold = b.hold[idx] if b.hold is not None else None
+            out.append(Branch(b.name, b.input[idx], b.x1[idx], hold))
+        return StaticMap(
+            self.input_kind, (out[0], out[1]), source=self.source, protocol=self.protocol
+        )
 
     def to_csv(self, header: str = "") -> str:
         """The loop as the CSV that ``read_static_map_csv`` reads (header lines become comments)."""
         buf = io.StringIO()
         for line in header.splitlines():
             buf.write(f"# {line}".rstrip() + "\n")
-        buf.write(f"{self.input_kind},x1,branch\n")
+        holds = all(b.hold is not None for b in self.branches)
+        buf.write(f"{self.input_kind},x1,branch" + (",hold\n" if holds else "\n"))
         for b in self.branches:
-            for u, x in zip(b.input, b.x1, strict=True):
-                buf.write(f"{u:.6f},{x:.7f},{b.name}\n")
+            for i, (u, x) in enumerate(zip(b.input, b.x1, strict=True)):
+                tail = f",{b.hold[i]}" if holds else ""  # type: ignore[index]
+                buf.write(f"{u:.6f},{x:.7f},{b.name}{tail}\n")
         return buf.getvalue()
 
 
@@ -191,6 +206,7 @@ def read_static_map_csv(path: str | Path) -> StaticMap:
 
     Lines starting with ``#`` are comments. Rows of one branch are contiguous and in recorded
     order; the ascending branch's input increases strictly and the descending one's decreases.
+    An optional ``hold`` column gives the samples each point was held (replayed by the fit).
     """
     path = Path(path)
     try:
@@ -221,7 +237,8 @@ def read_static_map_csv(path: str | Path) -> StaticMap:
         )
     kind = kinds[0]
     i_u, i_x, i_b = header.index(kind), header.index("x1"), header.index("branch")
-    blocks: list[tuple[str, list[float], list[float]]] = []
+    i_h = header.index("hold") if "hold" in header else None
+    blocks: list[tuple[str, list[float], list[float], list[float]]] = []
     for (lineno, _), row in zip(lines[1:], rows[1:], strict=True):
         where = f"{path}, line {lineno}"
         if len(row) != len(header):
@@ -233,15 +250,21 @@ def read_static_map_csv(path: str | Path) -> StaticMap:
             )
         u = _number(row[i_u], where=where, column=kind)
         x = _number(row[i_x], where=where, column="x1")
+        h = _number(row[i_h], where=where, column="hold") if i_h is not None else 1.0
+        if h < 1 or h != round(h):
+            raise StaticMapError(
+                f"{where}: column 'hold' = {row[i_h]!r} is not a whole number >= 1"
+            )
         if not blocks or blocks[-1][0] != name:
             if any(b[0] == name for b in blocks):
                 raise StaticMapError(
                     f"{where}: the {name} branch resumes after the other one; the rows of each "
                     "branch must be contiguous, in recorded order"
                 )
-            blocks.append((name, [], []))
+            blocks.append((name, [], [], []))
         blocks[-1][1].append(u)
         blocks[-1][2].append(x)
+        blocks[-1][3].append(h)
         if len(blocks[-1][1]) >= 2:
             prev, step = blocks[-1][1][-2], u - blocks[-1][1][-2]
             if (step <= 0) if name == "ascending" else (step >= 0):
@@ -258,17 +281,25 @@ def read_static_map_csv(path: str | Path) -> StaticMap:
             f"{path}: holds {only}; a static map needs both branches (missing: {other})"
         )
     try:
-        branches = tuple(Branch(n, np.array(u), np.array(x)) for n, u, x in blocks)
+        branches = tuple(
+            Branch(n, np.array(u), np.array(x), np.array(h) if i_h is not None else None)
+            for n, u, x, h in blocks
+        )
         return StaticMap(kind, branches, source=str(path))  # type: ignore[arg-type]
     except StaticMapError as exc:
         raise StaticMapError(f"{path}: {exc}") from None
 
 
-def static_map_from_loop(loop: dict[str, Any], *, source: str = "") -> StaticMap:
+def static_map_from_loop(
+    loop: dict[str, Any], *, source: str = "", sweep: dict[str, Any] | None = None
+) -> StaticMap:
     """The loop of an ``identification.json`` (``control.identification.SweepResult.to_dict``).
 
     ``command`` (bar, ascending grid; else ``tau`` in N m), ``x1_ascending`` and ``x1_descending``
     on that grid; the descending branch was recorded from the top down, so it is reversed here.
+    With ``hold_ascending``/``hold_descending`` (samples per point) the map carries the
+    identification's protocol (``identification_protocol``) for the fit to replay; a descending
+    point held 0 samples (the shared top of the loop) is the ascending one and is dropped.
     """
     where = source or "identification loop"
     kind = "command" if "command" in loop else "moment" if "tau" in loop else None
@@ -281,6 +312,10 @@ def static_map_from_loop(loop: dict[str, Any], *, source: str = "") -> StaticMap
         grid = np.asarray(loop["command" if kind == "command" else "tau"], dtype=float)
         up = np.asarray(loop["x1_ascending"], dtype=float)
         dn = np.asarray(loop["x1_descending"], dtype=float)
+        holds = [
+            np.asarray(loop[k], dtype=float) if k in loop else None
+            for k in ("hold_ascending", "hold_descending")
+        ]
     except (TypeError, ValueError) as exc:
         raise StaticMapError(
             f"{where}: the loop entries must be lists of numbers ({exc})"
@@ -290,11 +325,44 @@ def static_map_from_loop(loop: dict[str, Any], *, source: str = "") -> StaticMap
             f"{where}: the grid and both branches must have equal lengths, got {grid.shape}, "
             f"{up.shape} and {dn.shape}"
         )
+    h_up, h_dn = (
+        holds if all(h is not None and h.shape == grid.shape for h in holds) else (None,) * 2
+    )
+    g_dn, x_dn = grid[::-1], dn[::-1]
+    protocol = None
+    if h_up is not None and h_dn is not None:
+        h_dn = h_dn[::-1]
+        keep = h_dn > 0
+        g_dn, x_dn, h_dn = g_dn[keep], x_dn[keep], h_dn[keep]
+        rate = float(loop.get("sample_rate", 25.0))
+        protocol = identification_protocol(sweep or {}, rate=rate, holds=np.r_[h_up, h_dn])
     try:
-        branches = (Branch("ascending", grid, up), Branch("descending", grid[::-1], dn[::-1]))
-        return StaticMap(kind, branches, source=source)  # type: ignore[arg-type]
+        branches = (
+            Branch("ascending", grid, up, h_up),
+            Branch("descending", g_dn, x_dn, h_dn),
+        )
+        return StaticMap(kind, branches, source=source, protocol=protocol)  # type: ignore[arg-type]
     except StaticMapError as exc:
         raise StaticMapError(f"{where}: {exc}") from None
+
+
+def identification_protocol(
+    sweep: dict[str, Any], *, rate: float, holds: np.ndarray
+) -> SweepProtocol:
+    """The protocol of ``control.identification.static_sweep`` as far as its record tells.
+
+    It jumps from set point to set point (no ramp) and holds each until settled (the recorded
+    samples per point); x1 is the mean of the last ``settle_samples``. Before the loop it rests at
+    0 bar for its noise estimate (at least two blocks of ``noise_samples``) and settles at the
+    first set point; that settling time is not recorded and is taken as 3 s.
+    """
+    return SweepProtocol(
+        ramp_rate=math.inf,
+        hold=float(np.median(holds)) / rate,
+        average=int(sweep.get("settle_samples", 10)),
+        rest=2 * int(sweep.get("noise_samples", 50)) / rate,
+        lead_in=3.0,
+    )
 
 
 def load_static_map(path: str | Path) -> StaticMap:
@@ -311,7 +379,8 @@ def load_static_map(path: str | Path) -> StaticMap:
     if not isinstance(data, dict) or "loop" not in data:
         keys = sorted(data) if isinstance(data, dict) else type(data).__name__
         raise StaticMapError(f"{path}: no 'loop' entry (the srm identify static sweep); got {keys}")
-    return static_map_from_loop(data["loop"], source=str(path))
+    sweep = data.get("config", {}).get("sweep") if isinstance(data.get("config"), dict) else None
+    return static_map_from_loop(data["loop"], source=str(path), sweep=sweep)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -323,29 +392,36 @@ def load_static_map(path: str | Path) -> StaticMap:
 class SweepProtocol:
     """The quasi-static staircase played on the twin (paper II.C.2): ramp to each set point, hold.
 
-    From the virgin rest at 0 bar the command moves to every set point in turn along a ramp of
-    ``ramp_rate`` (one small step per sensor period, standing in for the paper's 5 mbar steps),
-    then holds it for ``hold``; x1 is the mean of the last ``average`` samples of the hold.
+    From the virgin rest (after ``rest`` s at 0 bar) the command moves to every set point in turn
+    along a ramp of ``ramp_rate`` (one small step per sensor period, standing in for the paper's
+    5 mbar steps; ``inf`` jumps), then holds it (``hold``, or the map's own per-point holds, plus
+    ``lead_in`` at the first point); x1 is the mean of the last ``average`` samples of the hold.
 
-    A ramp, not one jump per set point: a jump overshoots (about a quarter of the step, the
-    first bending mode at ~12 Hz behind the regulators' 50 ms lag), and every overshoot is a
-    small reversal that the hysteretic element remembers (about 2e-3 rad of loop for 0.1 bar
-    jumps). Along a ramp each joint moves monotonically, so the rate-independent element sees
-    the quasi-static path and the settled loop does not depend on the step size or the hold
-    dynamics; set points can then be skipped (``StaticMap.subsample``) without biasing the loop.
-    The default hold is sized from the twin's settling after such a ramp: the corner excites the
-    first mode to ~3e-4 rad, which decays at ~3 /s, so 0.6 s leaves < 1e-4 rad.
+    The loop depends on this protocol, so the fit replays the lab's exactly. The rod rings (first
+    bending mode 5.4 Hz, damping ratio 0.021, envelope decaying at 0.72 /s on the default twin) and
+    the hysteretic element remembers every small reversal of a joint, so the ramp rate, the holds
+    and which set points are visited all leave their imprint: halving the ramp rate, doubling the
+    hold or skipping every other set point moved the default twin's loop by about 5e-3 rad RMS.
+    The default, 0.2 bar/s ramps and 1 s holds averaged whole, keeps a candidate sweep of the
+    sample's 81 set points near 140 s of simulated time; the ringing left at the end of a hold
+    (~1e-3 rad) is below the sensor noise of one sample (1.7e-3 rad).
     """
 
-    ramp_rate: float = 0.2  # bar/s between set points (and from rest to the first one)
-    hold: float = 1.0  # s at each set point
+    ramp_rate: float = 0.2  # bar/s between set points (and from rest to the first one); inf: jumps
+    hold: float = 1.0  # s at each set point (where the map records no holds of its own)
     average: int = 25  # samples at the end of each hold (all of a 1 s hold at 25 Hz)
+    rest: float = 0.0  # s at 0 bar after the reset, before the sweep
+    lead_in: float = 0.0  # s at the first set point before its recorded hold
 
     def __post_init__(self) -> None:
         if not self.ramp_rate > 0 or not self.hold > 0:
             raise ValueError(
                 "SweepProtocol.ramp_rate must be > 0 bar/s and hold > 0 s, got "
                 f"{self.ramp_rate} and {self.hold}"
+            )
+        if not self.rest >= 0 or not self.lead_in >= 0:
+            raise ValueError(
+                f"SweepProtocol.rest and lead_in must be >= 0 s, got {self.rest} and {self.lead_in}"
             )
         if self.average < 1:
             raise ValueError(f"SweepProtocol.average must be >= 1 sample, got {self.average}")
@@ -358,12 +434,6 @@ class SweepProtocol:
         """Samples of the ramp over a command change of ``delta`` (bar) at a sensor rate (Hz)."""
         return max(math.ceil(abs(delta) * rate / self.ramp_rate - 1e-9), 1)
 
-    def duration(self, commands: np.ndarray, rate: float) -> float:
-        """Seconds the protocol takes for a command sequence (bar) from rest at 0 bar."""
-        steps = np.diff(np.r_[0.0, commands])
-        n = sum(self.ramp_samples(d, rate) for d in steps) + commands.size * self.hold_samples(rate)
-        return n / rate
-
 
 def _batch_twin(params: Sequence[SRMParams], seeds: Sequence[int], nthread: int):
     from twin.batch import BatchTwin  # the physics is only needed when a sweep runs
@@ -375,17 +445,22 @@ def simulate_static_map(
     params: Sequence[SRMParams],
     smap: StaticMap,
     *,
-    protocol: SweepProtocol = SweepProtocol(),
+    protocol: SweepProtocol | None = None,
     noise: bool = False,
     seeds: Sequence[int] | None = None,
+    timing_gain: float | None = None,
     nthread: int = 1,
 ) -> np.ndarray:
     """x1 (rad) of the loop ``smap`` played on one twin per parameter set: (nsim, n_total).
 
-    Every simulation runs the same staircase in one ``BatchTwin`` (moment inputs become each
-    twin's own command tau / gamma). ``noise=False`` switches the sensor noise off, so the map is a
-    smooth, deterministic function of the parameters (finite-difference Jacobians need that).
+    Every simulation runs the same staircase in one ``BatchTwin``, on one timeline. A loop in
+    moment becomes each twin's own commands tau / gamma, and its ramps are timed by the moments,
+    |d tau| / (ramp_rate x ``timing_gain``) (N m/bar; default the first twin's gain), so that every
+    candidate sees the same moment history whatever its gain (the loop depends on the timing).
+    ``noise=False`` switches the sensor noise off, so the map is a smooth, deterministic function
+    of the parameters (finite-difference Jacobians need that).
     """
+    protocol = protocol or smap.protocol or SweepProtocol()
     params = [p if noise else p.replace(sensor={"angle_noise": 0.0}) for p in params]
     if not params:
         raise ValueError("simulate_static_map needs at least one parameter set")
@@ -400,23 +475,35 @@ def simulate_static_map(
             f"gain {params[j].pneumatic_gain:.4g} N m/bar, beyond its regulators' "
             f"{pmax[j]:.4g} bar (pneumatics.pressure_max)"
         )
-    bt = _batch_twin(params, seeds, nthread)
+    g_t = timing_gain if timing_gain is not None else params[0].pneumatic_gain
+    timing = smap.commands(g_t)  # (n,) bar: the set points that time the ramps
     rate = params[0].sensor.rate
-    n_hold = protocol.hold_samples(rate)
+    holds = np.concatenate(
+        [
+            b.hold if b.hold is not None else np.full(b.x1.size, protocol.hold_samples(rate))
+            for b in smap.branches
+        ]
+    )
+    bt = _batch_twin(params, seeds, nthread)
     bt.reset()
+    zero = np.zeros(len(params))
+    for _ in range(round(protocol.rest * rate)):
+        bt.step(zero)
     out = np.empty((len(params), commands.shape[0]))
-    tail = np.empty((protocol.average, len(params)))
-    previous = np.zeros(len(params))
+    previous = zero
     for i, target in enumerate(commands):
         delta = target - previous
-        n_ramp = protocol.ramp_samples(float(np.max(np.abs(delta))), rate)
+        n_ramp = protocol.ramp_samples(float(timing[i] - (timing[i - 1] if i else 0.0)), rate)
         for k in range(1, n_ramp):
             bt.step(previous + delta * (k / n_ramp))
+        n_hold = int(holds[i]) + (round(protocol.lead_in * rate) if i == 0 else 0)
+        n_avg = min(protocol.average, int(holds[i]))
+        acc = np.zeros(len(params))
         for k in range(n_hold):
             x1, _ = bt.step(target)
-            if k >= n_hold - protocol.average:
-                tail[k - (n_hold - protocol.average)] = x1
-        out[:, i] = tail.mean(axis=0)
+            if k >= n_hold - n_avg:
+                acc += x1
+        out[:, i] = acc / n_avg
         previous = target
     return out
 
@@ -596,13 +683,14 @@ def calibrate(
     initial: SRMParams,
     *,
     names: Sequence[str] | None = None,
-    protocol: SweepProtocol = SweepProtocol(),
+    protocol: SweepProtocol | None = None,
     max_nfev: int = 30,
     diff_step: float = 1e-3,
     ftol: float = 1e-8,
     x_scale: Any = 1.0,
     log_positive: bool = True,
     damping_follows_density: bool = True,
+    timing_gain: float | None = None,
     nthread: int = 1,
     progress: Callable[[int, float, np.ndarray], None] | None = None,
 ) -> CalibrationResult:
@@ -612,10 +700,13 @@ def calibrate(
     log(value / scale) for parameters bounded away from 0 (``log_positive``), else value / scale,
     with scale = max(|initial value|, FitParameter.scale); the Jacobian is forward differences of
     step ``diff_step`` in those coordinates, its columns simulated as one batch. The damping moves
-    with the density (``candidate_params``). ``progress(iteration, cost, values)`` is called at
-    every accepted iterate.
+    with the density (``candidate_params``). A loop in moment is timed with ``timing_gain``
+    (default the initial guess's gain; see ``simulate_static_map``). ``protocol`` defaults to the
+    map's own (an identification record) or ``SweepProtocol()``. ``progress(iteration, cost,
+    values)`` is called at every accepted iterate.
     """
     names = tuple(names) if names is not None else default_free_parameters(smap.input_kind)
+    protocol = protocol or smap.protocol or SweepProtocol()
     unknown = [n for n in names if n not in FIT_PARAMETERS]
     if unknown or not names:
         raise ValueError(f"names must be a non-empty subset of {list(FIT_PARAMETERS)}, got {names}")
@@ -643,6 +734,7 @@ def calibrate(
 
     lo, hi = to_u(lower), to_u(upper)
 
+    g_timing = timing_gain if timing_gain is not None else initial.pneumatic_gain
     cache: dict[bytes, np.ndarray] = {}
     trace: list[np.ndarray] = []
     trace_cost: list[float] = []
@@ -655,7 +747,11 @@ def calibrate(
 
     def simulate(us: Sequence[np.ndarray]) -> np.ndarray:
         x = simulate_static_map(
-            [candidate(u) for u in us], smap, protocol=protocol, nthread=nthread
+            [candidate(u) for u in us],
+            smap,
+            protocol=protocol,
+            timing_gain=g_timing,
+            nthread=nthread,
         )
         return residuals(x, smap)
 

@@ -72,8 +72,9 @@ OUT = Path(os.environ.get("SRM_CALIBRATION_OUT", "runs/calibration"))  # never m
 QUICK = os.environ.get("QUICK", "").lower() not in ("", "0", "false", "no")
 NTHREAD = int(os.environ.get("SRM_CALIBRATION_NTHREAD", "1"))  # 1: best on a shared 2-core box
 
-# The sweep protocol the lab used; the fit replays it exactly (see the identifiability section).
-PROTOCOL = SweepProtocol(ramp_rate=0.2, hold=1.0, average=25)  # bar/s, s, samples
+# The sweep protocol a CSV was recorded with (the sample's header states it); the fit replays it
+# exactly (see the identifiability section). An identification.json carries its own.
+LAB_PROTOCOL = SweepProtocol(ramp_rate=0.2, hold=1.0, average=25)  # bar/s, s, samples
 # QUICK stops earlier (relative cost change 1e-2 instead of 1e-6) and caps the evaluations; it
 # keeps every sweep point, because a sparser staircase changes the loop the element remembers.
 FTOL = 1e-2 if QUICK else 1e-6
@@ -90,6 +91,8 @@ print(f"data {DATA}\ninitial guess {INITIAL}\noutputs {OUT.resolve()}\nquick {QU
 # %%
 smap = load_static_map(DATA)
 initial = load_params(INITIAL)
+PROTOCOL = smap.protocol or LAB_PROTOCOL
+print(f"{smap.source}: {smap.input_kind} input, replayed with {PROTOCOL}")
 for b in smap.branches:
     print(
         f"{b.name:>10}: {b.x1.size} points, {smap.input_kind} {b.input[0]:+.3f} .. "
@@ -141,11 +144,14 @@ print(f"free: {', '.join(free)}\nheld at the prior: {held} = {FIT_PARAMETERS[hel
 
 # %% [markdown]
 # The sweep protocol matters too, and the fit replays the lab's exactly. The hysteretic element
-# remembers every small reversal of a joint, and the lightly damped rod makes some: the overshoot
-# after a step, the decaying first bending mode (~12 Hz) during a hold. On the twin, halving the
-# ramp rate or dropping every other set point moves the loop by 2-4e-3 rad, enough to bias the
-# loop-width parameters by 5-10%. Hence `PROTOCOL` above must be the one the data were taken with
-# (the sample's header states it), and the quick mode does not thin out the sweep.
+# remembers every small reversal of a joint, and the lightly damped rod makes some: its first
+# bending mode (5.4 Hz, damping ratio 0.02 on the default twin) rings after every ramp and
+# during every hold. Halving the ramp rate, doubling the hold or skipping every other set point
+# moves the twin's loop by about 5e-3 rad RMS; a fit on every other point of the sample missed
+# `stiffness_cubic` by 10% and `yield_curvature` by 4%, at an RMS misfit (0.7e-3 rad) that
+# looked perfectly fine. Hence `PROTOCOL` must be the one the data were taken with (the sample's
+# header states it; an `identification.json` records its own jumps and holds), and the quick
+# mode does not thin out the sweep.
 #
 # ## The fit
 #

@@ -1,0 +1,217 @@
+"""The calibration: the sample, the sweep's physics, the fit's recovery, the notebook end to end."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from control.calibration import (
+    FIT_PARAMETERS,
+    SAMPLE_CSV,
+    SAMPLE_PARAMS,
+    SAMPLE_PROTOCOL,
+    Branch,
+    StaticMap,
+    StaticMapError,
+    SweepProtocol,
+    calibrate,
+    candidate_params,
+    load_static_map,
+    make_sample,
+    simulate_static_map,
+)
+from twin.params import DEFAULT_PARAMS_PATH, load_params, to_dict
+
+REPO = Path(__file__).resolve().parents[2]
+NOTEBOOK = REPO / "experiments" / "calibration.py"
+FAST = SweepProtocol(ramp_rate=0.5, hold=0.4, average=10)  # a short protocol for unit tests
+STALE = "the shipped sample is stale: regenerate it with `python -m control.calibration`"
+
+
+def _loop(commands: np.ndarray, kind: str = "command", scale: float = 1.0) -> StaticMap:
+    """A loop skeleton (x1 = 0) over ``commands`` up and back down, inputs times ``scale``."""
+    up = np.asarray(commands, dtype=float) * scale
+    dn = up[::-1][1:]
+    return StaticMap(
+        kind, (Branch("ascending", up, np.zeros_like(up)), Branch("descending", dn, 0 * dn))
+    )
+
+
+def _with_x1(smap: StaticMap, x1: np.ndarray) -> StaticMap:
+    sl = smap.branch_slices()
+    return StaticMap(
+        smap.input_kind,
+        tuple(Branch(b.name, b.input, x1[sl[b.name]]) for b in smap.branches),  # type: ignore[arg-type]
+    )
+
+
+def test_shipped_sample_regenerates_from_its_parameters():
+    shipped = load_static_map(SAMPLE_CSV)
+    fresh = make_sample(load_params(SAMPLE_PARAMS))
+    for a, b in zip(shipped.branches, fresh.branches, strict=True):
+        np.testing.assert_allclose(a.input, b.input, atol=1e-9, err_msg=STALE)
+        np.testing.assert_allclose(a.x1, b.x1, atol=2e-7, err_msg=STALE)
+
+
+def test_sample_differs_from_models_srm_toml_only_in_the_static_map_parameters():
+    truth, prior = to_dict(load_params(SAMPLE_PARAMS)), to_dict(load_params(DEFAULT_PARAMS_PATH))
+    fitted = {(fp.section, fp.name) for fp in FIT_PARAMETERS.values()}
+    coupled = {("material", "damping")}  # follows the density (candidate_params)
+    for sec, table in prior.items():
+        for key, value in table.items():
+            if (sec, key) in fitted:
+                rel = abs(truth[sec][key] - value) / max(abs(value), FIT_PARAMETERS[key].scale)
+                assert rel > 0.05, f"{sec}.{key} is not deliberately different from the prior"
+            elif (sec, key) not in coupled:
+                assert truth[sec][key] == value, (
+                    f"{sec}.{key} differs from models/srm.toml; {STALE}"
+                )
+
+
+def test_twin_at_the_generating_parameters_reproduces_the_sample_to_its_sensor_noise():
+    smap = load_static_map(SAMPLE_CSV)
+    truth, prior = load_params(SAMPLE_PARAMS), load_params()
+    x = simulate_static_map([truth, prior], smap, protocol=SAMPLE_PROTOCOL)
+    rms = np.sqrt(np.mean((x - smap.x1) ** 2, axis=1))
+    noise = truth.sensor.angle_noise / math.sqrt(SAMPLE_PROTOCOL.average)  # rad, of a hold mean
+    assert 0.6 * noise < rms[0] < 1.5 * noise  # only the sensor noise is left
+    assert rms[1] > 30 * noise  # the prior is far off: there is something to calibrate
+
+
+def test_scaling_e_gain_density_and_damping_together_leaves_the_loop_unchanged():
+    base = load_params()
+    f = 1.3
+    m = base.material
+    scaled = base.replace(
+        material={
+            "youngs_modulus": f * m.youngs_modulus,
+            "density": f * m.density,
+            "damping": f * m.damping,
+        },
+        pneumatics={"gain_efficiency": f * base.pneumatics.gain_efficiency},
+    )
+    e_only = base.replace(material={"youngs_modulus": f * m.youngs_modulus})
+    smap = _loop(np.linspace(-1.5, 1.5, 7))
+    x = simulate_static_map([base, scaled, e_only], smap, protocol=FAST)
+    assert np.abs(x[1] - x[0]).max() < 1e-5  # rad: every force and the inertia scale alike
+    assert np.abs(x[2] - x[0]).max() > 2e-2  # a stiffer rod bends less
+
+
+def test_candidates_keep_the_damping_to_density_ratio():
+    base = load_params()
+    p = candidate_params(base, ["density", "stiffness_ratio"], [1.3 * base.material.density, 0.2])
+    assert p.material.damping == pytest.approx(1.3 * base.material.damping)
+    q = candidate_params(base, ["stiffness_ratio"], [0.2])
+    assert q.material.damping == base.material.damping
+    r = candidate_params(base, ["density"], [2000.0], damping_follows_density=False)
+    assert r.material.damping == base.material.damping
+
+
+def test_fit_recovers_e_from_a_loop_in_moment_whatever_the_gain():
+    base = load_params()
+    truth = base.replace(
+        material={"youngs_modulus": 1.15 * base.material.youngs_modulus},
+        hysteresis={"stiffness_ratio": 0.8 * base.hysteresis.stiffness_ratio},
+    )
+    skeleton = _loop(np.linspace(-1.5, 1.5, 9), kind="moment", scale=truth.pneumatic_gain)
+    # The lab's ramps are timed in moment: the same moment history for the data and every
+    # candidate (timing_gain), whatever gain each has.
+    g = truth.pneumatic_gain
+    x1 = simulate_static_map([truth], skeleton, protocol=FAST, timing_gain=g)[0]
+    smap = _with_x1(skeleton, x1)
+    # A wrong gain in the initial guess: with moments given, the gain drops out.
+    initial = base.replace(pneumatics={"gain_efficiency": 1.2})
+    names = ("youngs_modulus", "stiffness_ratio")
+    result = calibrate(smap, initial, names=names, protocol=FAST, max_nfev=15, timing_gain=g)
+    true_values = [truth.material.youngs_modulus, truth.hysteresis.stiffness_ratio]
+    np.testing.assert_allclose(result.values, true_values, rtol=2e-3)
+    assert max(result.rms(b) for b in ("ascending", "descending")) < 1e-4
+    assert result.trace_cost[0] > 100 * result.trace_cost[-1]
+    assert result.trace.shape == (result.trace_cost.size, 2)
+
+
+def test_calibrate_refuses_unknown_parameters_and_initial_values_outside_the_bounds():
+    smap = _loop(np.linspace(-1, 1, 5))
+    with pytest.raises(ValueError, match="subset of"):
+        calibrate(smap, load_params(), names=("bw_n",))
+    with pytest.raises(ValueError, match="outside the fit bounds"):
+        calibrate(
+            smap,
+            load_params().replace(material={"density": 100.0}),
+            names=("density",),
+        )
+
+
+def test_a_moment_beyond_the_regulators_is_refused_before_simulating():
+    base = load_params()
+    smap = _loop(np.linspace(-1, 1, 5), kind="moment", scale=4.0 * base.pneumatic_gain)
+    with pytest.raises(StaticMapError, match="pressure_max"):
+        simulate_static_map([base], smap)
+
+
+def test_an_identification_record_is_replayed_to_its_sensor_noise(tmp_path):
+    """srm identify's loop (jumps, holds until settled) is replayed with its recorded holds."""
+    from control.identification import SweepConfig, static_sweep
+    from twin.twin import Twin
+
+    params = load_params()
+    config = SweepConfig(step=0.25)
+    sweep = static_sweep(Twin(params, seed=5), sample_rate=params.sensor.rate, config=config)
+    record = {
+        "loop": sweep.to_dict(),
+        "config": {"sweep": {k: getattr(config, k) for k in config.__dataclass_fields__}},
+    }
+    path = tmp_path / "identification.json"
+    path.write_text(json.dumps(record))
+    smap = load_static_map(path)
+    assert smap.protocol is not None and math.isinf(smap.protocol.ramp_rate)
+    assert smap.branch("descending").input[0] < smap.branch("ascending").input[-1]  # shared top
+    x = simulate_static_map([params], smap, protocol=None)
+    ramped = simulate_static_map([params], smap, protocol=SweepProtocol())[0]
+    rms = float(np.sqrt(np.mean((x[0] - smap.x1) ** 2)))
+    noise = sweep.noise / math.sqrt(config.settle_samples)  # rad, of a settled-window mean
+    assert rms < 2.0 * noise
+    assert float(np.sqrt(np.mean((ramped - smap.x1) ** 2))) > 5 * rms  # the protocol matters
+
+
+@pytest.mark.slow
+def test_notebook_calibrates_the_shipped_sample(tmp_path, monkeypatch):
+    """The notebook headless (nbclient, QUICK): both branches < 2 % RMS, parameters within 5 %."""
+    jupytext = pytest.importorskip("jupytext")
+    nbclient = pytest.importorskip("nbclient")
+    models_before = sorted(p.name for p in (REPO / "models").iterdir())
+    out = tmp_path / "calibration"
+    monkeypatch.setenv("QUICK", "1")
+    monkeypatch.setenv("SRM_CALIBRATION_OUT", str(out))
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    nb = jupytext.read(NOTEBOOK)
+    nbclient.NotebookClient(
+        nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(REPO)}}
+    ).execute()
+
+    summary = json.loads((out / "calibration.json").read_text())
+    assert summary["quick"] is True
+    assert summary["acceptance"] == {
+        "rms_below_2_percent": True,
+        "identifiable_within_5_percent": True,
+    }
+    assert all(v < 2.0 for v in summary["rms_percent_of_range"].values())
+    assert {r["quantity"] for r in summary["truth"]} >= {"gamma/EI", "stiffness_ratio"}
+    assert all(abs(r["error_percent"]) < 5.0 for r in summary["truth"])
+    for name in ("calibrated.toml", "srm.xml", "scene.xml"):
+        assert (out / name).is_file()
+    for name in ("fig_branches.png", "fig_residuals.png", "fig_trace.png"):
+        assert (out / name).stat().st_size > 10_000
+    calibrated = load_params(out / "calibrated.toml")
+    assert calibrated.hysteresis.stiffness_ratio == summary["fitted"]["stiffness_ratio"]
+
+    from experiments.cli import main
+
+    assert (
+        main(["build-model", "--params", str(out / "calibrated.toml"), "--out", str(tmp_path)]) == 0
+    )
+    assert sorted(p.name for p in (REPO / "models").iterdir()) == models_before
