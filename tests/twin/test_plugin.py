@@ -499,12 +499,14 @@ def test_without_the_plugin_the_xml_still_serves_the_python_element(tmp_path):
     xml = plugin.declare_plugin_xml(bare.to_xml(), type_name, joint_names(), rows)
     (tmp_path / "chain.xml").write_text(xml)
     code = f"""
-        import warnings, mujoco, numpy as np
-        from twin import plugin
-        xml = open({str(tmp_path / "chain.xml")!r}).read()
+        import warnings
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
+            # with the project installed, import mujoco already tries the plugin (entry point)
+            import mujoco, numpy as np
+            from twin import plugin
             print("loaded", plugin.load(), plugin.load())
+        xml = open({str(tmp_path / "chain.xml")!r}).read()
         print("warnings", len(caught), caught[0].message if caught else "")
         try:
             mujoco.MjModel.from_xml_string(xml)
