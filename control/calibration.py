@@ -7,7 +7,8 @@ parameters that shape that map in the MJCF until the twin's own loop matches:
 - ``load_static_map``: the measured loop from a CSV table or from the ``"loop"`` entry of an
   ``identification.json`` (``srm identify``), validated with messages that name the line and column.
 - ``simulate_static_map``: the same staircase run on the twin for many candidate parameter sets at
-  once (``twin.batch.BatchTwin``), a fixed hold per command sized from the twin's settling time.
+  once (``twin.batch.BatchTwin``), replaying the lab's protocol (``SweepProtocol``: ramps, holds),
+  on which the loop depends.
 - ``calibrate``: bounded least squares (``scipy.optimize.least_squares``, trust-region reflective)
   of the misfit of both branches, from the initial guess of ``models/srm.toml``; the Jacobian's
   finite-difference columns run as one batch.
@@ -398,13 +399,14 @@ class SweepProtocol:
     ``lead_in`` at the first point); x1 is the mean of the last ``average`` samples of the hold.
 
     The loop depends on this protocol, so the fit replays the lab's exactly. The rod rings (first
-    bending mode 5.4 Hz, damping ratio 0.021, envelope decaying at 0.72 /s on the default twin) and
-    the hysteretic element remembers every small reversal of a joint, so the ramp rate, the holds
-    and which set points are visited all leave their imprint: halving the ramp rate, doubling the
-    hold or skipping every other set point moved the default twin's loop by about 5e-3 rad RMS.
-    The default, 0.2 bar/s ramps and 1 s holds averaged whole, keeps a candidate sweep of the
-    sample's 81 set points near 140 s of simulated time; the ringing left at the end of a hold
-    (~1e-3 rad) is below the sensor noise of one sample (1.7e-3 rad).
+    bending mode 5.4 Hz, damping ratio 0.09 on the default twin) and the hysteretic element
+    remembers every small reversal of a joint, so the ramp rate and which set points are visited
+    leave their imprint: halving the ramp rate or skipping every other set point moved the default
+    twin's loop by about 2e-3 rad RMS (doubling the hold, by 3e-4 rad). The default, 0.2 bar/s
+    ramps and 1 s holds averaged whole, keeps a candidate sweep of the sample's 81 set points near
+    130 s of simulated time. The rod still moves during a hold (about 1.7e-3 rad peak to peak,
+    mostly the end of the approach), but the mean of its last 0.2 s differs from the whole hold's
+    by < 1e-4 rad: settled within the sensor's noise, and replayed identically for every candidate.
     """
 
     ramp_rate: float = 0.2  # bar/s between set points (and from rest to the first one); inf: jumps
@@ -521,7 +523,7 @@ class FitParameter:
     name: str
     lower: float
     upper: float
-    scale: float  # typical magnitude: the solver works in value / max(|initial|, scale)
+    scale: float  # typical magnitude: the solver's unit is max(|initial|, scale) (see calibrate)
     unit: str = "-"
 
     def get(self, params: SRMParams) -> float:
@@ -671,9 +673,14 @@ class CalibrationResult:
             "wall_time_s": self.wall_time,
             "message": self.message,
             "protocol": {
+                "ramp_rate_bar_per_s": (
+                    self.protocol.ramp_rate if math.isfinite(self.protocol.ramp_rate) else "jump"
+                ),
                 "hold_s": self.protocol.hold,
-                "ramp_rate_bar_per_s": self.protocol.ramp_rate,
                 "average": self.protocol.average,
+                "rest_s": self.protocol.rest,
+                "lead_in_s": self.protocol.lead_in,
+                "holds_from_record": any(b.hold is not None for b in self.smap.branches),
             },
         }
 

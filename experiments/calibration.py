@@ -49,6 +49,7 @@ import numpy as np
 from control.calibration import (
     BRANCHES,
     FIT_PARAMETERS,
+    INPUT_UNITS,
     UNSEPARABLE,
     SweepProtocol,
     calibrate,
@@ -144,14 +145,14 @@ print(f"free: {', '.join(free)}\nheld at the prior: {held} = {FIT_PARAMETERS[hel
 
 # %% [markdown]
 # The sweep protocol matters too, and the fit replays the lab's exactly. The hysteretic element
-# remembers every small reversal of a joint, and the lightly damped rod makes some: its first
-# bending mode (5.4 Hz, damping ratio 0.02 on the default twin) rings after every ramp and
-# during every hold. Halving the ramp rate, doubling the hold or skipping every other set point
-# moves the twin's loop by about 5e-3 rad RMS; a fit on every other point of the sample missed
-# `stiffness_cubic` by 10% and `yield_curvature` by 4%, at an RMS misfit (0.7e-3 rad) that
-# looked perfectly fine. Hence `PROTOCOL` must be the one the data were taken with (the sample's
-# header states it; an `identification.json` records its own jumps and holds), and the quick
-# mode does not thin out the sweep.
+# remembers every small reversal of a joint, and the rod makes some: its first bending mode
+# (5.4 Hz, damping ratio 0.09 on the default twin) rings after each small step of a ramp and at
+# its end. Halving the ramp rate or skipping every other set point moves the twin's loop by about
+# 2e-3 rad RMS; a fit on every other point of the sample missed `yield_curvature` by 4.8% and
+# `stiffness_quadratic` by 3.5%, at an RMS misfit (0.4e-3 rad) that looked perfectly fine. Hence
+# `PROTOCOL` must be the one the data were taken with (the sample's header states it; an
+# `identification.json` records its own jumps and holds), and the quick mode does not thin out
+# the sweep.
 #
 # ## The fit
 #
@@ -242,7 +243,7 @@ for b in smap.branches:
     ax.plot(u, result.fitted_x1[sl[b.name]], "-", color=colors[b.name], label=f"fitted, {b.name}")
     ax.plot(u, result.initial_x1[sl[b.name]], ":", color=colors[b.name], alpha=0.6)
 ax.plot([], [], "k:", alpha=0.6, label="initial guess (models/srm.toml)")
-unit = "bar" if smap.input_kind == "command" else "N m"
+unit = INPUT_UNITS[smap.input_kind]
 ax.set(xlabel=f"{smap.input_kind} ({unit})", ylabel="x1 (rad)", title="Static map (paper Fig. 2)")
 ax.legend(fontsize=8)
 ax.grid(alpha=0.3)

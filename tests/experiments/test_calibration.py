@@ -60,16 +60,18 @@ def test_shipped_sample_regenerates_from_its_parameters():
 def test_sample_differs_from_models_srm_toml_only_in_the_static_map_parameters():
     truth, prior = to_dict(load_params(SAMPLE_PARAMS)), to_dict(load_params(DEFAULT_PARAMS_PATH))
     fitted = {(fp.section, fp.name) for fp in FIT_PARAMETERS.values()}
-    coupled = {("material", "damping")}  # follows the density (candidate_params)
     for sec, table in prior.items():
         for key, value in table.items():
             if (sec, key) in fitted:
                 rel = abs(truth[sec][key] - value) / max(abs(value), FIT_PARAMETERS[key].scale)
                 assert rel > 0.05, f"{sec}.{key} is not deliberately different from the prior"
-            elif (sec, key) not in coupled:
+            elif (sec, key) != ("material", "damping"):
                 assert truth[sec][key] == value, (
                     f"{sec}.{key} differs from models/srm.toml; {STALE}"
                 )
+    # The damping follows the density (candidate_params): the decay rate D / rho is the prior's.
+    t, p = truth["material"], prior["material"]
+    assert t["damping"] / t["density"] == pytest.approx(p["damping"] / p["density"]), STALE
 
 
 def test_twin_at_the_generating_parameters_reproduces_the_sample_to_its_sensor_noise():
