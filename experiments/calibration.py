@@ -37,6 +37,15 @@
 # twin itself with deliberately different parameters (`static_map_sample_params.toml`) plus the
 # EM sensor's noise, as a stand-in for lab data; with it the notebook can show how well the fit
 # recovers the parameters that made it. Point `SRM_CALIBRATION_DATA` at your own loop.
+#
+# | variable | meaning | default |
+# |---|---|---|
+# | `SRM_CALIBRATION_DATA` | the measured loop, `.csv` or `identification.json` | the sample |
+# | `SRM_CALIBRATION_PARAMS` | initial guess, and every parameter not fitted | `models/srm.toml` |
+# | `SRM_CALIBRATION_TRUTH` | the parameters that made the data, if known | the sample's |
+# | `SRM_CALIBRATION_OUT` | output directory (never `models/`) | `runs/calibration` |
+# | `QUICK` | `1`: stop at a 1% cost change (the tests) | off |
+# | `SRM_CALIBRATION_NTHREAD` | threads of the batched twins | 1 |
 
 # %%
 import os
