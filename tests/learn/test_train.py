@@ -183,10 +183,11 @@ def test_high_omega_estimator_beats_a_constant_on_held_out_sines(trained):
 @pytest.mark.xfail(
     strict=True,
     reason=(
-        "default twin: the rod rings near 5.5 Hz with damping ratio ~0.03 for most of each 3 s "
-        "dwell; eq. 5 at 25 Hz (10-sample moving average) cannot resolve that inertial moment, "
-        "so z* of the step data is mostly ringing artefacts (NRMSE(z*, z_true) ~5) and an "
-        "estimator trained on it cannot beat a constant. Remove this mark when the twin changes."
+        "default twin: after each eq. 3 pressure step the 5 Hz first mode (damping ratio ~0.1) "
+        "rings through part of the 3 s dwell, which eq. 5 at 25 Hz cannot resolve, and the "
+        "gravity-bent shape is far from the CC arc (residual ~0.17 rad), so z* of the step band "
+        "is poor (NRMSE(z*, z_true) ~3 in training.json) and the low-omega estimator trained on "
+        "it does not beat a constant by 50%. Strict: it fails loudly once the twin allows it."
     ),
 )
 def test_low_omega_estimator_beats_a_constant_on_held_out_steps(trained):
