@@ -668,7 +668,7 @@ class DecayConfig:
 
     pulse_command: float = 0.5  # bar, the first knock (then scaled to target_amplitude)
     pulse_duration: float | None = 0.04  # s; None: release from a deflected rest
-    target_amplitude: float | None = 0.2  # rad, peak swing sought; None: the pulse as given
+    target_amplitude: float | None = 0.35  # rad, peak swing sought; None: the pulse as given
     amplitude_tolerance: float = 1.5  # -, peak accepted within target / tol .. target x tol
     max_pulses: int = 4  # knocks at most
     max_command: float = 2.0  # bar, |command| of a scaled knock (paper eq. 3-4 range)
