@@ -31,9 +31,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import multiprocessing
-import os
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -179,8 +176,51 @@ def true_restorative(params: Any, x1: np.ndarray, *, points: int = 401) -> np.nd
     return np.interp(x1, grid, Twin(params).reduction.R(grid))
 
 
-def _simulate_star(kwargs: dict[str, Any]) -> dict[str, np.ndarray]:
-    return simulate_run(**kwargs)
+def simulate_runs_batched(
+    params: Any,
+    *,
+    band: str,
+    n_samples: int,
+    seeds: list[tuple[int, int]],
+    nthread: int = 0,
+    progress: bool = False,
+) -> list[dict[str, np.ndarray]]:
+    """The runs of ``simulate_run``, one per (twin seed, excitation seed), stepped together on a
+    ``twin.batch.BatchTwin`` (all cores); run for run the same arrays as ``simulate_run``, bit
+    for bit (tests/learn/test_dataset.py)."""
+    from twin.batch import BatchTwin
+
+    batch = BatchTwin(params, seeds=[ts for ts, _ in seeds], nthread=nthread)
+    rate = params.sensor.rate
+    commands = np.stack(
+        [excitation(band, n_samples, rate=rate, rng=np.random.default_rng(es)) for _, es in seeds]
+    )
+    out = {k: np.empty((len(seeds), n_samples)) for k in ("x1", "x2", "z_true", "tau_true")}
+    x1, x2 = batch.reset()
+    steps = range(n_samples)
+    if progress:
+        from tqdm.auto import tqdm
+
+        steps = tqdm(
+            steps,
+            desc=f"simulate {band} ({len(seeds)} runs)",
+            unit="sample",
+            leave=False,
+            mininterval=0.5,
+        )
+    for k in steps:
+        out["x1"][:, k], out["x2"][:, k] = x1, x2
+        out["z_true"][:, k], out["tau_true"][:, k] = batch.z_true(), batch.tau()
+        x1, x2 = batch.step(commands[:, k])
+    return [
+        {
+            **{key: out[key][i] for key in out},
+            "command": commands[i],
+            "tau": batch.gamma[i] * commands[i],
+            "gamma": np.array(batch.gamma[i]),
+        }
+        for i in range(len(seeds))
+    ]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -319,8 +359,8 @@ def generate_dataset(
     progress: bool = True,
 ) -> Dataset:
     """Simulate ``n_runs`` independent open-loop runs of ``duration`` s (the last ``n_held_out``
-    are held out) and reconstruct z* by eq. 5 with ``plant``. ``workers``: processes (default
-    min(2, cores, runs)); each run is one twin."""
+    are held out) and reconstruct z* by eq. 5 with ``plant``. The runs step together on one
+    ``BatchTwin``; ``workers``: its threads (default all cores)."""
     if band not in BANDS:
         raise ValueError(f"band must be one of {tuple(BANDS)}, got {band!r}")
     if not (n_runs >= 2 and 1 <= n_held_out < n_runs):
@@ -332,24 +372,14 @@ def generate_dataset(
     if n_samples < 2 * MA_WINDOW:
         raise ValueError(f"duration must give >= {2 * MA_WINDOW} samples, got {duration} s")
     seeds = run_seeds(seed, band, n_runs)
-    jobs = [
-        {
-            "params": params,
-            "band": band,
-            "n_samples": n_samples,
-            "twin_seed": ts,
-            "excitation_seed": es,
-        }
-        for ts, es in seeds
-    ]
-    workers = min(workers or 2, os.cpu_count() or 1, n_runs)
-    desc = f"simulate {band}"
-    if workers > 1:
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-            runs = list(_iter_progress(pool.map(_simulate_star, jobs), n_runs, desc, progress))
-    else:
-        runs = list(_iter_progress(map(_simulate_star, jobs), n_runs, desc, progress))
+    runs = simulate_runs_batched(
+        params,
+        band=band,
+        n_samples=n_samples,
+        seeds=seeds,
+        nthread=workers or 0,
+        progress=progress,
+    )
     arrays = {k: np.stack([r[k] for r in runs]) for k in ("command", "tau", "x1", "x2")}
     arrays["z_true"] = np.stack([r["z_true"] for r in runs])
     arrays["tau_true"] = np.stack([r["tau_true"] for r in runs])
@@ -369,14 +399,6 @@ def generate_dataset(
         params_digest=params.digest(),
         **arrays,
     )
-
-
-def _iter_progress(it, total: int, desc: str, enabled: bool):
-    if not enabled:
-        return it
-    from tqdm.auto import tqdm
-
-    return tqdm(it, total=total, desc=desc, unit="run", leave=False)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -162,7 +162,14 @@ class BatchTwin:
 
     def tau(self) -> np.ndarray:
         """Actuation moments of the current regulator pressures (N m), (nsim,)."""
-        return self.gamma * (self.act[:, self._act_adr] @ GROUP_PROJECTIONS)
+        # Row by row, as Twin.truth computes it (bit for bit).
+        pressures = self.act[:, self._act_adr]
+        return np.array(
+            [
+                g * float(GROUP_PROJECTIONS @ row)
+                for g, row in zip(self.gamma, pressures, strict=True)
+            ]
+        )
 
     def step(self, commands: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Hold commands (nsim,) bar for one sensor period; returns the sensors' (x1, x2)."""

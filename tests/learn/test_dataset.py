@@ -223,3 +223,17 @@ def test_tau_feature_is_the_applied_moment():
     tau = ds.features(("tau",))[..., 0]
     np.testing.assert_array_equal(tau[:, 1:], ds.tau[:, :-1])
     assert np.all(tau[:, 0] == 0)
+
+
+def test_batched_runs_equal_single_twin_runs_bit_for_bit():
+    """Data generation steps the runs on one BatchTwin; each run is exactly simulate_run's."""
+    from learn.dataset import run_seeds, simulate_run, simulate_runs_batched
+    from twin.params import load_params
+
+    params = load_params()
+    seeds = run_seeds(3, "low_omega", 2)
+    batched = simulate_runs_batched(params, band="low_omega", n_samples=60, seeds=seeds)
+    for (ts, es), run in zip(seeds, batched, strict=True):
+        ref = simulate_run(params, band="low_omega", n_samples=60, twin_seed=ts, excitation_seed=es)
+        for key in ("command", "tau", "x1", "x2", "z_true", "tau_true"):
+            np.testing.assert_array_equal(run[key], ref[key], err_msg=key)
