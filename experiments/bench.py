@@ -24,6 +24,7 @@ import numpy as np
 from experiments.cli import add_common
 from experiments.io import atomic_write_json
 from twin.params import SRMParams, load_params
+from twin.pneumatics import command_to_pressures
 from twin.twin import Twin
 
 
@@ -59,19 +60,25 @@ def bench_step_overhead(params: SRMParams, *, samples: int, repeats: int) -> dic
     python = Twin(params, seed=0, native=False)
     bare_model = mujoco.MjModel.from_xml_string(plugin.strip_plugin_xml(build_xml(params)))
     bare = mujoco.MjData(bare_model)
-    bare.ctrl[:] = [1.0, 0.0, 0.0]
-    rng = np.random.default_rng(0)
-    commands = iter(rng.uniform(-2, 2, 10**7))
     substeps = native.substeps
+    # Every variant replays the same command sequence from the same start, so the solver does
+    # the same work (a resting chain steps faster than a moving one).
+    commands = np.random.default_rng(0).uniform(-2, 2, 10**6)
+    pmax = params.pneumatics.pressure_max
 
     def sample(twin: Twin) -> Callable[[], None]:
+        it = iter(commands)
+
         def run() -> None:
-            twin.step(next(commands))
+            twin.step(next(it))
             twin.truth()
 
         return run
 
+    it_bare = iter(commands)
+
     def bare_sample() -> None:
+        bare.ctrl[:] = command_to_pressures(next(it_bare), pressure_max=pmax)[0]
         mujoco.mj_step(bare_model, bare, nstep=substeps)
 
     variants = {"python": sample(python), "bare": bare_sample}
