@@ -63,8 +63,11 @@ class Physics(dm_mujoco.Physics):
     def _reload_from_data(self, data: Any) -> None:
         model = data.model.ptr
         declaration = plugin.read_declaration(model)
-        self._element = None
-        if declaration is not None and not plugin.has_native_instance(model):
+        self._element = None  # the Python element this Physics steps (None: none, or native)
+        self._native_reader = None  # reads the native plugin's state for z and the accessors
+        if declaration is not None and plugin.has_native_instance(model):
+            self._native_reader, dofs = hysteresis.from_declaration(declaration, model)
+        elif declaration is not None:
             self._element, dofs = hysteresis.from_declaration(declaration, model)
         else:
             dofs = np.array(
@@ -198,6 +201,9 @@ class Physics(dm_mujoco.Physics):
 
     def hysteresis_moment(self) -> float:
         """z (N m): the hysteretic moment of eq. 1b, J^T (per-joint restoring moments)."""
+        if self._native_reader is not None:  # the plugin's state is at the current angles
+            state = plugin.state_view(self.model.ptr, self.data.ptr)
+            return self._reduction.hysteresis_moment(self._native_reader.restoring_moment(state))
         if self._element is None:
             return 0.0
         # At the current angles: advance a copy of the state (as Twin.hysteresis_restoring).
@@ -207,6 +213,8 @@ class Physics(dm_mujoco.Physics):
 
     def hysteresis_state(self) -> np.ndarray | None:
         """A copy of the element's state, (N, nstate), or None without an element."""
+        if self._native_reader is not None:
+            return plugin.state_view(self.model.ptr, self.data.ptr).copy()
         return None if self._hstate is None else self._hstate.copy()
 
     def cc_residual(self) -> float:

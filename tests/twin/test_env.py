@@ -273,3 +273,23 @@ def test_bad_configuration_names_the_field():
         twin_env.load(seed=-1)
     with pytest.raises(ValueError, match="time_limit"):
         twin_env.load(seed=0, time_limit=0.0)
+
+
+def test_physics_from_the_committed_xml_runs_the_native_plugin():
+    """dm_control's own loader on models/srm.xml: the plugin steps inside mj_step, z is read."""
+    from twin import plugin
+    from twin.mjcf import DEFAULT_XML_PATH
+
+    if not plugin.load():
+        pytest.skip(f"srm.hysteresis plugin not available: {plugin.unavailable_reason()}")
+    native = twin_env.Physics.from_xml_path(str(DEFAULT_XML_PATH))
+    python = twin_env.Physics.from_params(PARAMS)
+    for physics in (native, python):
+        physics.reset()
+    for command in np.linspace(0.0, 2.0, 20):
+        for physics in (native, python):
+            physics.set_command(command)
+            physics.step(PARAMS.substeps)
+    assert native.hysteresis_moment() != 0.0
+    assert native.hysteresis_moment() == pytest.approx(python.hysteresis_moment(), rel=1e-6)
+    np.testing.assert_allclose(native.joint_angles(), python.joint_angles(), atol=1e-9)
