@@ -7,6 +7,7 @@ runs the physics substeps, and samples the sensor. ``observe()`` is what a lab m
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -50,9 +51,10 @@ class Truth:
 
 def check_warnings(data: mujoco.MjData) -> list[str]:
     """Names of the MuJoCo warnings raised so far (Menagerie's model test treats them as errors)."""
-    return [
-        mujoco.mjtWarning(i).name for i in range(len(data.warning)) if data.warning[i].number > 0
-    ]
+    counts = data.warning.number  # one vectorised read; the names only when something is set
+    if not counts.any():
+        return []
+    return [mujoco.mjtWarning(i).name for i in np.flatnonzero(counts)]
 
 
 class Twin:
@@ -166,17 +168,21 @@ class Twin:
 
     def _check(self, last_good: dict[str, Any]) -> None:
         warnings = check_warnings(self.data)
-        finite = np.all(np.isfinite(self.data.qpos)) and np.all(np.isfinite(self.data.qvel))
+        # A sum is finite only if every term is (NaN and Inf propagate): one cheap check.
+        total = self.data.qpos.sum() + self.data.qvel.sum()
         if self.hstate is not None:
-            finite = finite and np.all(np.isfinite(self.hstate))
+            total += self.hstate.sum()
+        finite = math.isfinite(total)
         if warnings or not finite:
             what = ", ".join(warnings) if warnings else "non-finite state"
-            t = self.data.time
+            # MuJoCo resets the data on a bad qacc/qvel, so data.time no longer says when: the
+            # divergence happened within this sample period.
+            t0 = last_good["time"]
+            t = t0 + self.period
             self.set_state(last_good)
             raise SimulationDiverged(
-                f"twin diverged near t = {t:.4f} s ({what}); restored the last good state "
-                f"(t = {last_good['time']:.4f} s). Reduce simulation.timestep or check the "
-                "parameters.",
+                f"twin diverged between t = {t0:.4f} and {t:.4f} s ({what}); restored the last "
+                "good state. Reduce simulation.timestep or check the parameters.",
                 time=t,
                 last_good_state=last_good,
             )

@@ -157,3 +157,22 @@ def test_element_types_share_one_interface():
         out = run(twin, np.concatenate([np.linspace(0, 2, 25), np.linspace(2, -2, 50)]))
         assert np.all(np.isfinite(out))
         assert twin.truth().z_true != 0.0
+
+
+@pytest.mark.parametrize("native", [True, False])
+def test_divergence_raises_with_time_and_last_good_state(native):
+    from twin.twin import SimulationDiverged
+
+    if native and not plugin.load():
+        pytest.skip("srm.hysteresis plugin not available")
+    twin = Twin(seed=0, native=native)
+    run(twin, np.full(10, 1.0))
+    good = twin.get_state()
+    twin.data.qvel[0] = float("nan")  # what a blown-up integration leaves behind
+    with pytest.raises(SimulationDiverged, match=r"diverged between t = .* restored") as info:
+        twin.step(1.0)
+    assert info.value.time > good["time"]
+    assert "mjWARN_BADQVEL" in str(info.value)
+    # The twin holds the state it had when the failing step began (here: the injected NaN).
+    restored = twin.get_state()["physics"]
+    assert np.array_equal(info.value.last_good_state["physics"], restored, equal_nan=True)
