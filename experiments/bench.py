@@ -115,6 +115,17 @@ def bench_realtime(params: SRMParams, *, seconds: float) -> float:
     return seconds / (time.perf_counter() - t0)
 
 
+def bench_realtime_open_loop(params: SRMParams, *, seconds: float) -> float:
+    """Simulated seconds per wall second of the twin alone: a command per sample, no controller,
+    no truth read (what a data-generation run costs)."""
+    twin = Twin(params, seed=0)
+    commands = np.random.default_rng(1).uniform(-2, 2, int(seconds * params.sensor.rate))
+    t0 = time.perf_counter()
+    for a in commands:
+        twin.step(a)
+    return seconds / (time.perf_counter() - t0)
+
+
 def bench_controller(params: SRMParams, *, repeats: int) -> dict[str, float]:
     """One multi-modal control step: baseline law, both numpy LSTMs stepping, mode lookup."""
     import torch
@@ -289,7 +300,12 @@ def run(args: argparse.Namespace) -> int:
         ),
         (
             "realtime",
-            lambda: {"realtime_factor": bench_realtime(params, seconds=4.0 if quick else 20.0)},
+            lambda: {
+                "realtime_factor": bench_realtime(params, seconds=4.0 if quick else 20.0),
+                "realtime_factor_open_loop": bench_realtime_open_loop(
+                    params, seconds=4.0 if quick else 20.0
+                ),
+            },
         ),
         ("batch", lambda: bench_batch(params, nsim=8, samples=10 if quick else 50, repeats=reps)),
         ("lstm", lambda: bench_lstm(steps=500 if quick else 5000, repeats=reps)),
