@@ -160,8 +160,10 @@ def test_element_types_share_one_interface():
 
 
 @pytest.mark.parametrize("native", [True, False])
-def test_divergence_raises_with_time_and_last_good_state(native):
+def test_divergence_raises_with_time_and_last_good_state(native, tmp_path, monkeypatch):
     from twin.twin import SimulationDiverged
+
+    monkeypatch.chdir(tmp_path)  # MuJoCo logs the warning to ./MUJOCO_LOG.TXT
 
     if native and not plugin.load():
         pytest.skip("srm.hysteresis plugin not available")
