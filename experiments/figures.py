@@ -86,18 +86,25 @@ def time_histories(
 def fig7_z_estimates(
     path: Path, runs: Mapping[str, ClosedLoopResult], reference: Reference
 ) -> Path:
-    """z_true against each hat z on the test trajectory: what the paper could not measure."""
-    fig, ax = plt.subplots(figsize=(10, 4))
-    for label, res in runs.items():
-        ax.plot(res.t, res.z_hat * 1e3, lw=1, label=f"hat z, {label}", color=COLORS.get(res.scheme))
-    first = next(iter(runs.values()))
-    ax.plot(first.t, first.z_true * 1e3, "k", lw=1.2, label="z_true (twin)")
-    _segment_lines(ax, reference)
+    """z_true against each hat z on the test trajectory: what the paper could not measure.
+
+    Each scheme's run has its own trajectory and so its own true z: one panel per run, its hat z
+    against its own true z.
+    """
+    fig, axes = plt.subplots(len(runs), 1, figsize=(10, 2.6 * len(runs)), sharex=True)
+    for ax, (label, res) in zip(np.atleast_1d(axes), runs.items(), strict=True):
+        color = COLORS.get(res.scheme)
+        ax.plot(res.t, res.z_true * 1e3, "k", lw=1.0, label="z_true (twin)")
+        ax.plot(res.t, res.z_hat * 1e3, lw=1.0, color=color, label=f"hat z, {label}")
+        ax.set_ylabel("z (mN m)")
+        ax.legend(fontsize=8, loc="upper right", ncol=2)
+        ax.grid(alpha=0.3)
+        _segment_lines(ax, reference)
+    ax = np.atleast_1d(axes)[-1]
     ax.set_xlabel("t (s)")
-    ax.set_ylabel("z (mN m)")
-    ax.set_title("Hysteresis moment: the twin's truth against each estimate (k_I = 4)")
-    ax.legend(fontsize=8, ncol=4)
-    ax.grid(alpha=0.3)
+    np.atleast_1d(axes)[0].set_title(
+        "Hysteresis moment: the twin's truth against each estimate, per run (k_I = 4)"
+    )
     fig.tight_layout()
     return save(fig, path)
 
