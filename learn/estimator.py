@@ -137,6 +137,9 @@ def _numpy_weights(model: LSTMEstimator) -> dict[str, np.ndarray]:
     return sd
 
 
+_STEP_SLOTS = ("x1", "x2", "tau")  # the argument order of StreamingEstimator.step
+
+
 class StreamingEstimator:
     """One sample (x1, x2[, tau]) -> hat z (N m), keeping its own LSTM state; plain numpy.
 
@@ -152,16 +155,22 @@ class StreamingEstimator:
         mean, std = np.array(model.normalisation.mean), np.array(model.normalisation.std)
         w_ih = w["lstm.weight_ih_l0"] / std  # (4H, F), acting on raw features
         b = w["lstm.bias_ih_l0"] + w["lstm.bias_hh_l0"] - w_ih @ mean
-        w_all = np.concatenate([w_ih, w["lstm.weight_hh_l0"]], axis=1)  # (4H, F + H)
+        # step() takes (x1, x2, tau) in this order whatever the config's feature order: each
+        # feature's column goes to its slot, an absent feature's slot has zero weight.
+        slots = np.zeros((w_ih.shape[0], len(_STEP_SLOTS)))
+        for j, name in enumerate(self.features):
+            slots[:, _STEP_SLOTS.index(name)] = w_ih[:, j]
+        w_all = np.concatenate([slots, w["lstm.weight_hh_l0"]], axis=1)  # (4H, 3 + H)
         gate_scale = np.full(4 * hidden, 0.5)  # PyTorch gate order: i, f, g, o
         gate_scale[2 * hidden : 3 * hidden] = 1.0
         self._w = np.ascontiguousarray(w_all * gate_scale[:, None])
         self._b = b * gate_scale
         self._w_out = w["head.weight"][0] / model.config.response_scale
         self._b_out = float(w["head.bias"][0]) / model.config.response_scale
-        self._n_in = len(self.features)
+        self._n_in = len(_STEP_SLOTS)
+        self._takes_tau = "tau" in self.features
         self._hidden = hidden
-        self._v = np.zeros(self._n_in + hidden)  # [features, h]
+        self._v = np.zeros(self._n_in + hidden)  # [x1, x2, tau, h]
         self._h = self._v[self._n_in :]  # view: the hidden state
         self._c = np.zeros(hidden)
         self._g = np.empty(4 * hidden)  # tanh of the gate pre-activations
@@ -185,7 +194,7 @@ class StreamingEstimator:
         v, g, c, tmp = self._v, self._g, self._c, self._tmp
         v[0] = x1
         v[1] = x2
-        if self._n_in == 3:
+        if self._takes_tau:
             if tau is None:
                 raise ValueError("this estimator takes tau as a feature; got tau=None")
             v[2] = tau
@@ -203,7 +212,17 @@ class StreamingEstimator:
 
     def run(self, features: np.ndarray) -> np.ndarray:
         """Step through raw features (time, n_features) from the current state -> hat z (time,)."""
-        return np.array([self.step(*row) for row in np.asarray(features, dtype=float)])
+        cols = {name: j for j, name in enumerate(self.features)}
+
+        def arg(row: np.ndarray, name: str) -> float | None:
+            return float(row[cols[name]]) if name in cols else (None if name == "tau" else 0.0)
+
+        return np.array(
+            [
+                self.step(arg(row, "x1"), arg(row, "x2"), arg(row, "tau"))
+                for row in np.asarray(features, dtype=float)
+            ]
+        )
 
 
 class TorchStreamingEstimator:
@@ -228,7 +247,10 @@ class TorchStreamingEstimator:
 
     @torch.no_grad()
     def step(self, x1: float, x2: float, tau: float | None = None) -> float:
-        vals = (x1, x2) if len(self.config.features) == 2 else (x1, x2, tau)
+        given = {"x1": x1, "x2": x2, "tau": tau}
+        if "tau" in self.config.features and tau is None:
+            raise ValueError("this estimator takes tau as a feature; got tau=None")
+        vals = [given[name] for name in self.config.features]  # the config's feature order
         x = (torch.tensor([vals], dtype=torch.float64) - self.mean) / self.std
         self.state = self.cell(x, self.state)
         return float(self.head(self.state[0])[0, 0]) / self.config.response_scale

@@ -148,3 +148,27 @@ def test_normalisation_validation():
         Normalisation(("x1",), (0.0,), (0.0,))
     with pytest.raises(ValueError, match="no entry"):
         Normalisation(("x1",), (0.0,), (1.0,)).select(("x1", "x2"))
+
+
+@pytest.mark.parametrize("features", [("x2", "x1"), ("x1", "tau"), ("tau", "x2", "x1")])
+def test_streaming_equals_batch_for_any_feature_order(features):
+    """step() takes (x1, x2, tau) whatever order the config lists the features in."""
+    torch.manual_seed(0)
+    config = EstimatorConfig(features=features)
+    norm = Normalisation(features, (0.1,) * len(features), (2.0,) * len(features))
+    model = LSTMEstimator(config, norm).double().eval()
+    rng = np.random.default_rng(0)
+    raw = {
+        "x1": rng.standard_normal(80),
+        "x2": rng.standard_normal(80),
+        "tau": rng.standard_normal(80),
+    }
+    feats = np.stack([raw[f] for f in features], axis=1)
+    batch = model.predict(feats)
+    fast, ref = StreamingEstimator(model), TorchStreamingEstimator(model)
+    got = np.array([fast.step(raw["x1"][k], raw["x2"][k], raw["tau"][k]) for k in range(80)])
+    via_torch = np.array([ref.step(raw["x1"][k], raw["x2"][k], raw["tau"][k]) for k in range(80)])
+    fast.reset()
+    np.testing.assert_allclose(got, batch, atol=1e-9)
+    np.testing.assert_allclose(via_torch, batch, atol=1e-9)
+    np.testing.assert_allclose(fast.run(feats), batch, atol=1e-9)
