@@ -23,6 +23,7 @@ from control.baseline import BaselineController, BaselineGains, DynamicsModel, M
 from control.estimators import Estimator, OracleEstimator, ZeroEstimator
 from control.multimodal import MultiModalEstimator
 from control.references import Reference
+from twin.twin import SimulationDiverged
 
 SCHEMES = ("baseline", "low_omega", "high_omega", "multi_modal")  # the paper's four (Section V)
 
@@ -381,7 +382,11 @@ def run_closed_loop(
         if not math.isfinite(tau) or abs(x1t) > abort_angle:
             diverged = True
             break
-        m = plant.step(applied)
+        try:
+            m = plant.step(applied)
+        except SimulationDiverged:  # the twin restored its last good state: end the run here
+            diverged = True
+            break
         tau_prev = applied
     cut = slice(0, done)
     return ClosedLoopResult(

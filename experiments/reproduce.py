@@ -54,7 +54,6 @@ def run_reproduce(
     quick: bool,
     seed: int,
     force: bool = False,
-    control_rate: float | None = None,
 ) -> dict[str, Any]:
     from experiments.identify import run_identification
     from experiments.track import run_tracking
@@ -72,6 +71,10 @@ def run_reproduce(
         print(f"identify: reusing {out / 'identification.json'}")
         plant = PlantModel.load(out / "identification.json")
     else:
+        # Forget the old entry first: a stage that fails half way must not look reusable.
+        manifest.pop("identify", None)
+        manifest.pop("train", None)
+        atomic_write_json(out / MANIFEST, manifest)
         plant = run_identification(params, out, quick=quick, seed=seed)
         manifest["identify"] = {"key": key}
         atomic_write_json(out / MANIFEST, manifest)
@@ -82,15 +85,15 @@ def run_reproduce(
     if reusable(out, manifest, "train", key):
         print(f"train: reusing {out / 'estimators'}")
     else:
+        manifest.pop("train", None)
+        atomic_write_json(out / MANIFEST, manifest)
         run_training(params, out, plant=plant, quick=quick, seed=seed)
         manifest["train"] = {"key": key}
         atomic_write_json(out / MANIFEST, manifest)
     timings["train_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    results = run_tracking(
-        params, out, plant=plant, quick=quick, seed=seed, control_rate=control_rate
-    )
+    results = run_tracking(params, out, plant=plant, quick=quick, seed=seed)
     timings["track_s"] = time.perf_counter() - t0
     manifest["timings"] = timings
     atomic_write_json(out / MANIFEST, manifest)
@@ -100,7 +103,6 @@ def run_reproduce(
 def configure(parser: argparse.ArgumentParser) -> None:
     add_common(parser)
     parser.add_argument("--force", action="store_true", help="rerun every stage")
-    parser.add_argument("--rate", type=float, default=None, help="control rate, Hz")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -112,7 +114,6 @@ def run(args: argparse.Namespace) -> int:
         quick=args.quick,
         seed=args.seed,
         force=args.force,
-        control_rate=args.rate,
     )
     print(f"srm reproduce: done in {time.perf_counter() - t0:.0f} s; see {args.out}/results.md")
     return 0

@@ -8,6 +8,7 @@ plant model. RMSE is taken on the twin's true tip angle (the paper could only us
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import time
 from dataclasses import dataclass
@@ -73,14 +74,23 @@ class TrackConfig:
         return combined_reference(cfg, rate=self.control_rate)
 
 
-def load_estimators(out_dir: Path) -> dict[str, Estimator]:
+def load_estimators(out_dir: Path, *, params_digest: str) -> dict[str, Estimator]:
+    """The two trained estimators of DIR, refused if they were trained on other parameters."""
+    from learn.estimator import StreamingEstimator, load_checkpoint
+
     est_dir = Path(out_dir) / "estimators"
     out = {}
     for band in ("low_omega", "high_omega"):
         path = est_dir / f"{band}.pt"
         if not path.exists():
             raise FileNotFoundError(f"{path} is missing: run `srm train --out {out_dir}` first")
-        out[band] = LearnedEstimator.from_checkpoint(path, name=band)
+        ckpt = load_checkpoint(path)
+        if ckpt.params_digest != params_digest:
+            raise ValueError(
+                f"{path} was trained on parameters {ckpt.params_digest}, not the given ones "
+                f"({params_digest}): pass the same --params, or retrain with `srm train`"
+            )
+        out[band] = LearnedEstimator(StreamingEstimator(ckpt.model), name=band)
     return out
 
 
@@ -216,7 +226,6 @@ def run_tracking(
     plant: PlantModel,
     quick: bool,
     seed: int,
-    control_rate: float | None = None,
     record: bool = True,
 ) -> dict[str, Any]:
     """Run every scheme, write results.json, results.md, the figures and the recording."""
@@ -226,12 +235,12 @@ def run_tracking(
 
     t0 = time.perf_counter()
     out_dir = Path(out_dir)
-    rate = params.sensor.rate if control_rate is None else float(control_rate)
-    if rate != params.sensor.rate:
-        params = params.replace(sensor={"rate": rate})
+    # The loop runs at the sensor rate: the plant was identified and the LSTMs trained at it
+    # (another rate is another parameter file, run through the whole pipeline).
+    rate = params.sensor.rate
     cfg = TrackConfig(control_rate=rate, quick=quick, seed=seed)
     reference = cfg.reference()
-    estimators = load_estimators(out_dir)
+    estimators = load_estimators(out_dir, params_digest=params.digest())
     from experiments.record import RecordingPlant, record_run
 
     runs: dict[str, dict[str, ClosedLoopResult]] = {}
@@ -280,6 +289,11 @@ def run_tracking(
             "wall_s": 0.0,
         },
     }
+    results["config"]["wall_s"] = time.perf_counter() - t0
+    # The tables first: a figure or the recording failing later leaves them complete.
+    atomic_write_json(out_dir / "results.json", _finite(results))
+    md = results_markdown(results)
+    atomic_write_text(out_dir / "results.md", md)
     figures.tracking_figures(out_dir, runs, reference)
     if recorded is not None:
         result, loop_plant = recorded
@@ -291,10 +305,6 @@ def run_tracking(
             gamma=loop_plant.gamma,
             reference=reference,
         )
-    results["config"]["wall_s"] = time.perf_counter() - t0
-    atomic_write_json(out_dir / "results.json", _finite(results))
-    md = results_markdown(results)
-    atomic_write_text(out_dir / "results.md", md)
     print(md)
     return results
 
@@ -312,7 +322,6 @@ def _finite(obj: Any) -> Any:
 
 def configure(parser: argparse.ArgumentParser) -> None:
     add_common(parser)
-    parser.add_argument("--rate", type=float, default=None, help="control rate, Hz")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -320,8 +329,14 @@ def run(args: argparse.Namespace) -> int:
     ident = out / "identification.json"
     if not ident.exists():
         raise FileNotFoundError(f"{ident} is missing: run `srm identify --out {out}` first")
-    plant = PlantModel.load(ident)
     params = load_params(args.params)
-    run_tracking(params, out, plant=plant, quick=args.quick, seed=args.seed, control_rate=args.rate)
+    digest = json.loads(ident.read_text()).get("meta", {}).get("params_digest")
+    if digest != params.digest():
+        raise ValueError(
+            f"{ident} was identified on parameters {digest}, not the given ones "
+            f"({params.digest()}): pass the same --params, or rerun `srm identify`"
+        )
+    plant = PlantModel.load(ident)
+    run_tracking(params, out, plant=plant, quick=args.quick, seed=args.seed)
     print(f"wrote {out / 'results.json'} and {out / 'results.md'}")
     return 0

@@ -20,6 +20,7 @@ from twin.mjcf import compile_twin
 from twin.params import SRMParams, load_params
 from twin.pneumatics import GROUP_PROJECTIONS, command_to_pressures
 from twin.sensors import EMSensor, tip_angle_from_axis
+from twin.twin import SimulationDiverged
 
 
 class BatchTwin:
@@ -194,9 +195,20 @@ class BatchTwin:
             # On the last substep refresh the kinematics, as Twin does, for the sensor.
             stage = mujoco.mjtStage.mjSTAGE_POS if last else mujoco.mjtStage.mjSTAGE_NONE
             self.batch.step(stage=int(stage))
-        if not (np.all(np.isfinite(self.qpos)) and np.all(np.isfinite(self.qvel))):
-            raise RuntimeError(
-                f"a batched twin diverged near t = {(self.sample_index + 1) * self.period:.3f} s"
+        # MuJoCo resets a simulation whose qacc/qvel blow up and counts a warning: that, not a
+        # NaN, is how a divergence shows (the reset state is finite again).
+        counts = self.batch.warning[..., 1]  # (nsim, nwarning) warning counts
+        bad = np.flatnonzero(counts.any(axis=1) | ~np.isfinite(self.qpos).all(axis=1))
+        if bad.size:
+            t0 = self.sample_index * self.period
+            names = sorted(
+                {mujoco.mjtWarning(int(w)).name for w in np.flatnonzero(counts[bad].any(axis=0))}
+            )
+            raise SimulationDiverged(
+                f"batched twin simulation(s) {bad.tolist()} diverged between t = {t0:.3f} and "
+                f"{t0 + self.period:.3f} s ({', '.join(names) or 'non-finite state'})",
+                time=t0 + self.period,
+                last_good_state={"sims": bad.tolist()},
             )
         self.sample_index += 1
         return self._measure(sample=True)

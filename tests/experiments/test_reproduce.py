@@ -62,3 +62,13 @@ def test_reproduce_reuses_stages_whose_inputs_match(quick_run, capsys):
     printed = capsys.readouterr().out
     assert "identify: reusing" in printed and "train: reusing" in printed
     assert (out / "identification.json").stat().st_mtime_ns == before
+
+
+@pytest.mark.slow
+def test_track_refuses_outputs_of_other_parameters(quick_run, tmp_path):
+    from twin.params import dump_toml, load_params
+
+    other = tmp_path / "other.toml"
+    other.write_text(dump_toml(load_params().replace(material={"youngs_modulus": 6.0e5})))
+    rc = main(["track", "--out", str(quick_run), "--quick", "--params", str(other)])
+    assert rc == 2  # a clear error naming the parameters, and no results rewritten

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from twin.batch import BatchTwin
 from twin.params import load_params
@@ -38,3 +39,14 @@ def test_batch_with_different_parameters_matches_single_twins():
         ref = np.array([twin.step(a).x1 for a in commands])
         assert np.array_equal(got[:, i], ref)
     assert not np.array_equal(got[:, 0], got[:, 1])
+
+
+def test_a_diverging_simulation_in_a_batch_raises_and_names_it(tmp_path, monkeypatch):
+    from twin.twin import SimulationDiverged
+
+    monkeypatch.chdir(tmp_path)  # MuJoCo logs the warning to ./MUJOCO_LOG.TXT
+    batch = BatchTwin(seeds=[0, 1, 2], nthread=2)
+    batch.step(np.zeros(3))
+    batch.qvel[1, 0] = 1e12  # MuJoCo resets it to rest and counts a warning
+    with pytest.raises(SimulationDiverged, match=r"simulation\(s\) \[1\] diverged"):
+        batch.step(np.zeros(3))
