@@ -16,7 +16,7 @@ import mujoco.batch
 import numpy as np
 
 from twin import hysteresis, names
-from twin.mjcf import compile_twin
+from twin.mjcf import bend_dofs, compile_twin
 from twin.params import SRMParams, load_params
 from twin.pneumatics import GROUP_PROJECTIONS, command_to_pressures
 from twin.sensors import EMSensor, tip_angle_from_axis
@@ -86,12 +86,7 @@ class BatchTwin:
                 element = hysteresis.make_element(element.type_name, rows)
         self.element = element
         if element is None:
-            dofs = np.array(
-                [
-                    self.model.jnt_dofadr[self.model.joint(names.bend_joint(i)).id]
-                    for i in range(1, p0.simulation.n_links + 1)
-                ]
-            )
+            dofs = bend_dofs(self.model)
         self.dofs = dofs
         self._act_ids = [self.model.actuator(names.group_actuator(g)).id for g in range(3)]
         # N m/bar per simulation, from the compiled models as Twin reads it.
@@ -186,10 +181,8 @@ class BatchTwin:
             self.batch.step(nstep=self.substeps, stage=int(mujoco.mjtStage.mjSTAGE_POS))
         for k in range(0 if self.native else self.substeps):
             if self.element is not None:
-                q = self.qpos[:, dofs]
-                self.element.advance(self.hstate, q)
-                self.qfrc_applied[:, dofs] = self.element.compute(
-                    self.hstate, q, self.qvel[:, dofs]
+                self.qfrc_applied[:, dofs] = self.element.passive(
+                    self.hstate, self.qpos[:, dofs], self.qvel[:, dofs]
                 )
             last = k == self.substeps - 1
             # On the last substep refresh the kinematics, as Twin does, for the sensor.

@@ -31,7 +31,7 @@ from dm_control.utils import rewards
 from dm_env import specs
 
 from twin import hysteresis, names, plugin
-from twin.mjcf import build_xml
+from twin.mjcf import bend_dofs, build_xml
 from twin.params import SRMParams, load_params
 from twin.pneumatics import GROUP_PROJECTIONS, command_to_pressures
 from twin.reduction import Reduction
@@ -70,12 +70,7 @@ class Physics(dm_mujoco.Physics):
         elif declaration is not None:
             self._element, dofs = hysteresis.from_declaration(declaration, model)
         else:
-            dofs = np.array(
-                [
-                    model.jnt_dofadr[model.joint(names.bend_joint(i)).id]
-                    for i in range(1, model.njnt + 1)
-                ]
-            )
+            dofs = bend_dofs(model)
         self._dofs = np.asarray(dofs, dtype=int)
         n = len(self._dofs)
         contiguous = np.array_equal(self._dofs, np.arange(self._dofs[0], self._dofs[0] + n))
@@ -163,9 +158,7 @@ class Physics(dm_mujoco.Physics):
         with self.check_invalid_state():
             for _ in range(nstep):
                 if element is not None:
-                    q = d.qpos[sel]
-                    element.advance(hstate, q)
-                    d.qfrc_applied[sel] = element.compute(hstate, q, d.qvel[sel])
+                    d.qfrc_applied[sel] = element.passive(hstate, d.qpos[sel], d.qvel[sel])
                 mujoco.mj_step(m, d)
             mujoco.mj_step1(m, d)
         if hstate is not None and not np.all(np.isfinite(hstate)):

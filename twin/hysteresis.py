@@ -85,6 +85,11 @@ class HysteresisElement(ABC):
     def compute(self, state: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
         """Joint torques (N m), ``(..., njoint)``."""
 
+    def passive(self, state: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
+        """One physics step's element work: ``advance`` to qpos, then the torques of ``compute``."""
+        self.advance(state, qpos)
+        return self.compute(state, qpos, qvel)
+
     @abstractmethod
     def restoring_moment(self, state: np.ndarray) -> np.ndarray:
         """The hysteretic restoring moment per joint (N m), the negative of ``compute``."""

@@ -171,6 +171,16 @@ def build_spec(params: SRMParams) -> mujoco.MjSpec:
     return spec
 
 
+def bend_dofs(model: mujoco.MjModel) -> np.ndarray:
+    """Dof addresses of the bending hinges bend_1 .. bend_N of a compiled twin, clamp to tip."""
+    dofs = []
+    while (
+        j := mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, names.bend_joint(len(dofs) + 1))
+    ) >= 0:
+        dofs.append(model.jnt_dofadr[j])
+    return np.asarray(dofs, dtype=int)
+
+
 def build_xml(params: SRMParams) -> str:
     """The MJCF text of the twin, the hysteretic element declared as the ``srm.hysteresis``
     engine plugin (its parameter rows written with every digit). The text is the same whether or

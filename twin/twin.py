@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 
 from twin import hysteresis, names, plugin
-from twin.mjcf import compile_twin
+from twin.mjcf import bend_dofs, compile_twin
 from twin.params import SRMParams, load_params
 from twin.pneumatics import GROUP_PROJECTIONS, command_to_pressures
 from twin.reduction import Reduction
@@ -82,12 +82,7 @@ class Twin:
             # reads the plugin's state for z_true.
             self.element, dofs = hysteresis.from_declaration(compiled.declaration, self.model)
         else:
-            dofs = np.array(
-                [
-                    self.model.jnt_dofadr[self.model.joint(names.bend_joint(i)).id]
-                    for i in range(1, self.params.simulation.n_links + 1)
-                ]
-            )
+            dofs = bend_dofs(self.model)
         self.dofs = dofs
         n = len(dofs)
         # Slices give views (no copies) in the hot loop when the hinges are contiguous.
@@ -144,10 +139,8 @@ class Twin:
         """One physics step: the element's advance and compute, then mujoco.mj_step (natively,
         the plugin does both inside mj_step)."""
         if self.element is not None and not self.native:
-            q = self.data.qpos[self._sel]
-            self.element.advance(self.hstate, q)
-            self.data.qfrc_applied[self._sel] = self.element.compute(
-                self.hstate, q, self.data.qvel[self._sel]
+            self.data.qfrc_applied[self._sel] = self.element.passive(
+                self.hstate, self.data.qpos[self._sel], self.data.qvel[self._sel]
             )
         mujoco.mj_step(self.model, self.data)
 
