@@ -24,6 +24,7 @@ from control.plant_model import PlantModel
 from control.references import CombinedConfig, Reference, combined_reference
 from experiments.cli import add_common
 from experiments.io import atomic_write_json, atomic_write_text
+from learn.dataset import nrmse
 from twin.params import SRMParams, load_params
 from twin.twin import Twin
 
@@ -213,10 +214,9 @@ def results_markdown(results: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def nrmse(pred: np.ndarray, ref: np.ndarray) -> float:
-    """RMSE over the reference's RMS deviation from its mean (the best constant predictor = 1)."""
-    scale = np.std(ref)
-    return float(np.sqrt(np.mean((pred - ref) ** 2)) / scale) if scale > 0 else math.nan
+def estimate_nrmse(z_hat: np.ndarray, z_true: np.ndarray) -> float:
+    """learn.dataset.nrmse of an estimate, NaN where the true z is constant (no hysteresis)."""
+    return nrmse(z_hat, z_true) if np.std(z_true) > 0 else math.nan
 
 
 def run_tracking(
@@ -269,7 +269,9 @@ def run_tracking(
         for k in ("ki_4", "ki_10")
     }
     est_rows = {
-        band: {"nrmse_vs_true_z": nrmse(runs["ki_4"][band].z_hat, runs["ki_4"][band].z_true)}
+        band: {
+            "nrmse_vs_true_z": estimate_nrmse(runs["ki_4"][band].z_hat, runs["ki_4"][band].z_true)
+        }
         for band in ("low_omega", "high_omega")
     }
     results = {

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from control.plant_model import PlantModel, RestorativeMap, RodInertia
+from control.identification import nominal_inertia
+from control.plant_model import PlantModel, RestorativeMap
 from learn.dataset import load_dataset, nrmse
 from learn.estimator import EstimatorConfig, Normalisation, load_checkpoint
 from learn.train import TrainConfig, evaluate, plot_loss, train_estimator
@@ -116,13 +117,8 @@ def truth_plant(params) -> PlantModel:
         design[~neg, 4 + p] = x[~neg] ** p
     design[:, 10] = 1.0
     coef, *_ = np.linalg.lstsq(design, red.R(x), rcond=None)
-    inertia = RodInertia(
-        mass_per_length=params.mass_per_length,
-        length=params.geometry.length,
-        rotary_per_length=params.material.density * params.second_moment,
-    )
     return PlantModel(
-        inertia=inertia,
+        inertia=nominal_inertia(params),
         damping=params.material.damping,
         restorative=RestorativeMap(
             a=tuple(map(float, coef[:5])), b=tuple(map(float, coef[5:10])), c=float(coef[10])
