@@ -30,7 +30,7 @@ from control.closed_loop import (
     make_controller,
     run_closed_loop,
 )
-from control.estimators import Estimator, LearnedEstimator
+from control.estimators import Estimator
 from control.plant_model import PlantModel
 from control.references import CombinedConfig, Reference, combined_reference
 from experiments.cli import add_common
@@ -191,19 +191,12 @@ def plant_model(out_dir: Path, params: SRMParams, *, quick: bool, seed: int) -> 
     return model
 
 
-def estimators_for(out_dir: Path, scheme: str) -> dict[str, Estimator]:
+def estimators_for(out_dir: Path, scheme: str, *, params_digest: str) -> dict[str, Estimator]:
     """The LSTM estimators a scheme needs, from DIR/estimators/<name>.pt (``srm train``)."""
+    from experiments.track import load_estimators
+
     needed = {"baseline": (), "multi_modal": ("low_omega", "high_omega")}.get(scheme, (scheme,))
-    out: dict[str, Estimator] = {}
-    for name in needed:
-        path = out_dir / ESTIMATORS_DIR / f"{name}.pt"
-        if not path.exists():
-            raise FileNotFoundError(
-                f"scheme {scheme!r} needs the estimator {path}; run `srm train --out {out_dir}` "
-                "first, or record --scheme baseline"
-            )
-        out[name] = LearnedEstimator.from_checkpoint(path, name=name)
-    return out
+    return load_estimators(out_dir, params_digest=params_digest, bands=needed)
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -231,7 +224,8 @@ def run(args: argparse.Namespace) -> int:
     params = load_params(args.params)
     out_dir = Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)
-    estimators = estimators_for(out_dir, args.scheme)  # first: a missing file fails at once
+    # First: a missing or mismatched estimator fails at once.
+    estimators = estimators_for(out_dir, args.scheme, params_digest=params.digest())
     model = plant_model(out_dir, params, quick=args.quick, seed=args.seed)
     twin = Twin(params=params, seed=args.seed)
     plant = RecordingPlant(twin)

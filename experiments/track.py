@@ -75,13 +75,15 @@ class TrackConfig:
         return combined_reference(cfg, rate=self.control_rate)
 
 
-def load_estimators(out_dir: Path, *, params_digest: str) -> dict[str, Estimator]:
-    """The two trained estimators of DIR, refused if they were trained on other parameters."""
+def load_estimators(
+    out_dir: Path, *, params_digest: str, bands: tuple[str, ...] = ("low_omega", "high_omega")
+) -> dict[str, Estimator]:
+    """The trained estimators of DIR, refused if they were trained on other parameters."""
     from learn.estimator import StreamingEstimator, load_checkpoint
 
     est_dir = Path(out_dir) / "estimators"
     out = {}
-    for band in ("low_omega", "high_omega"):
+    for band in bands:
         path = est_dir / f"{band}.pt"
         if not path.exists():
             raise FileNotFoundError(f"{path} is missing: run `srm train --out {out_dir}` first")
