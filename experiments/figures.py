@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 
 import matplotlib
@@ -84,17 +84,24 @@ def time_histories(
 
 
 def fig7_z_estimates(
-    path: Path, runs: Mapping[str, ClosedLoopResult], reference: Reference
+    path: Path,
+    runs: Mapping[str, ClosedLoopResult],
+    reference: Reference,
+    centre: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> Path:
     """z_true against each hat z on the test trajectory: what the paper could not measure.
 
     Each scheme's run has its own trajectory and so its own true z: one panel per run, its hat z
-    against its own true z.
+    against its own true z, and (given ``centre``, ``learn.dataset.BranchCentre``) against
+    z_true_rel = z_true - z_c(x1), the part an estimator trained on eq. 5 can recover.
     """
     fig, axes = plt.subplots(len(runs), 1, figsize=(10, 2.6 * len(runs)), sharex=True)
     for ax, (label, res) in zip(np.atleast_1d(axes), runs.items(), strict=True):
         color = COLORS.get(res.scheme)
-        ax.plot(res.t, res.z_true * 1e3, "k", lw=1.0, label="z_true (twin)")
+        ax.plot(res.t, res.z_true * 1e3, "0.6", lw=0.8, label="z_true (twin)")
+        if centre is not None:
+            rel = res.z_true - centre(res.x1_true)
+            ax.plot(res.t, rel * 1e3, "k", lw=1.0, label="z_true_rel (twin)")
         ax.plot(res.t, res.z_hat * 1e3, lw=1.0, color=color, label=f"hat z, {label}")
         ax.set_ylabel("z (mN m)")
         ax.legend(fontsize=8, loc="upper right", ncol=2)
@@ -110,7 +117,10 @@ def fig7_z_estimates(
 
 
 def tracking_figures(
-    out_dir: Path, runs: Mapping[str, Mapping[str, ClosedLoopResult]], reference: Reference
+    out_dir: Path,
+    runs: Mapping[str, Mapping[str, ClosedLoopResult]],
+    reference: Reference,
+    centre: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> list[Path]:
     out_dir = Path(out_dir)
     k4, k10 = runs["ki_4"], runs["ki_10"]
@@ -143,6 +153,7 @@ def tracking_figures(
             out_dir / "fig7_z_estimates.png",
             {s: k4[s] for s in ("low_omega", "high_omega", "multi_modal")},
             reference,
+            centre,
         ),
     ]
 

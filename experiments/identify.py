@@ -8,6 +8,7 @@ beside the estimates, so a reader sees the identification error; they never feed
 from __future__ import annotations
 
 import argparse
+import json
 import time
 from pathlib import Path
 from typing import Any
@@ -19,10 +20,12 @@ from control.identification import (
     Identification,
     SweepConfig,
     identify,
+    static_sweep,
 )
 from control.plant_model import PlantModel
 from experiments.cli import add_common
 from experiments.io import atomic_write, atomic_write_json
+from learn.dataset import BranchCentre
 from twin.params import SRMParams, load_params
 
 JSON_NAME = "identification.json"
@@ -36,8 +39,76 @@ def sweep_config(*, quick: bool) -> SweepConfig:
     return SweepConfig(step=QUICK_STEP) if quick else SweepConfig()
 
 
-def _truth(params: SRMParams, idn: Identification, seed: int) -> dict[str, Any]:
-    """The twin's own D, R(x1), M(x1) over the identified range, with the estimates beside them."""
+class _TruthRecorder:
+    """The identification's twin with a log of (measured x1, true x1, z_true) per sample. What
+    the identification sees (``reset``, ``step``, ``gamma``) is the twin's own, untouched."""
+
+    def __init__(self, twin: Any) -> None:
+        self.twin = twin
+        self.gamma = twin.gamma
+        self.log: list[tuple[float, float, float]] = []
+
+    def reset(self) -> Any:
+        self.log.clear()
+        return self.twin.reset()
+
+    def step(self, command: float) -> Any:
+        m = self.twin.step(command)
+        t = self.twin.truth()
+        self.log.append((m.x1, t.x1, t.z_true))
+        return m
+
+
+def true_branch_centre(params: SRMParams, *, seed: int, sweep: SweepConfig) -> BranchCentre:
+    """``BranchCentre`` of the loop that ``identify(params, seed=seed, sweep=sweep)`` measures:
+    the same staircase on the same twin (deterministic, so the same path), read from the truth
+    over the same settled windows that give the identified x1."""
+    from twin.twin import Twin  # evaluation only
+
+    rec = _TruthRecorder(Twin(params=params, seed=seed))
+    loop = static_sweep(rec, sample_rate=params.sensor.rate, config=sweep)
+    log = np.asarray(rec.log)
+    k, n = sweep.settle_samples, loop.command.size
+    # The branches' holds are the last samples of the log; each result is its last k samples.
+    ends_up = len(log) - loop.hold_ascending.sum() - loop.hold_descending.sum()
+    ends_up += np.cumsum(loop.hold_ascending) - 1
+    ends_dn = ends_up[-1] + np.cumsum(loop.hold_descending[-2::-1])  # commands n-2 .. 0
+    windows = np.stack([log[e + 1 - k : e + 1] for e in np.concatenate([ends_up, ends_dn])])
+    measured = windows[:, :, 0].mean(axis=1)
+    if not np.array_equal(measured, np.r_[loop.x1_ascending, loop.x1_descending[-2::-1]]):
+        raise RuntimeError("true_branch_centre: the log does not line up with the sweep's holds")
+    x1, z = windows[:, :, 1].mean(axis=1), windows[:, :, 2].mean(axis=1)
+    top = n - 1  # shared by both branches
+    x_mean = 0.5 * (x1[:n] + np.r_[x1[n:][::-1], x1[top]])
+    z_mean = 0.5 * (z[:n] + np.r_[z[n:][::-1], z[top]])
+    return BranchCentre(x1=x_mean, z=z_mean)
+
+
+def load_identification(path: str | Path, params: SRMParams) -> tuple[PlantModel, BranchCentre]:
+    """hat M, hat C, hat D, hat R and the exact branch centre of an ``srm identify`` JSON made
+    with ``params``; a file without the centre (older runs) gets it recomputed from its seed and
+    sweep, which replay the same staircase."""
+    path = Path(path)
+    data = json.loads(path.read_text())
+    if not isinstance(data, dict) or "plant" not in data or "meta" not in data:
+        raise ValueError(f"{path}: not an identification.json written by srm identify")
+    digest = data["meta"].get("params_digest")
+    if digest != params.digest():
+        raise ValueError(
+            f"{path}: identified with parameters {digest}, expected {params.digest()} "
+            "(rerun srm identify)"
+        )
+    plant = PlantModel.from_dict(data["plant"])
+    centre = data.get("truth", {}).get("branch_centre")
+    if centre is not None:
+        return plant, BranchCentre.from_dict(centre)
+    sweep = SweepConfig(**data["config"]["sweep"])
+    return plant, true_branch_centre(params, seed=int(data["meta"]["seed"]), sweep=sweep)
+
+
+def _truth(params: SRMParams, idn: Identification, seed: int, sweep: SweepConfig) -> dict[str, Any]:
+    """The twin's own D, R(x1), M(x1) over the identified range and the exact branch centre of
+    the identified loop, with the estimates beside them."""
     from twin.twin import Twin  # evaluation only, after the identification is complete
 
     red = Twin(params=params, seed=seed).reduction
@@ -50,7 +121,9 @@ def _truth(params: SRMParams, idn: Identification, seed: int) -> dict[str, Any]:
     tau = idn.sweep.tau
     span = float(tau.max() - tau.min())
     d_true = float(red.D)
+    centre = true_branch_centre(params, seed=seed, sweep=sweep)
     return {
+        "branch_centre": centre.to_dict(),
         "D": d_true,
         "x1": x1.tolist(),
         "R": r_true.tolist(),
@@ -127,7 +200,7 @@ def run_identification(
     with tqdm(total=n_holds, desc="static sweep", unit="hold", disable=not progress) as bar:
         idn = identify(params, seed=seed, sweep=sweep, decay=decay, progress=bar.update)
     wall = time.perf_counter() - t0
-    truth = _truth(params, idn, seed)
+    truth = _truth(params, idn, seed, sweep)
 
     fit, dmp = idn.restorative, idn.damping
     result = {

@@ -87,7 +87,9 @@ def run_reproduce(
     else:
         manifest.pop("train", None)
         atomic_write_json(out / MANIFEST, manifest)
-        run_training(params, out, plant=plant, quick=quick, seed=seed)
+        run_training(
+            params, out, identification=out / "identification.json", quick=quick, seed=seed
+        )
         manifest["train"] = {"key": key}
         atomic_write_json(out / MANIFEST, manifest)
     timings["train_s"] = time.perf_counter() - t0

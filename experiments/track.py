@@ -23,6 +23,7 @@ from control.estimators import Estimator, LearnedEstimator
 from control.plant_model import PlantModel
 from control.references import CombinedConfig, Reference, combined_reference
 from experiments.cli import add_common
+from experiments.identify import load_identification
 from experiments.io import atomic_write_json, atomic_write_text
 from learn.dataset import nrmse
 from twin.params import SRMParams, load_params
@@ -202,11 +203,14 @@ def results_markdown(results: dict[str, Any]) -> str:
     est = results["estimators"]
     lines += [
         "",
-        "## Estimators on the test trajectory (NRMSE of hat z against the twin's true z)",
+        "## Estimators on the test trajectory (NRMSE of hat z against the twin's truth)",
+        "",
+        "Against z_true_rel (z_true less its branch-centred part, which hat R holds) and, in",
+        "brackets, against the raw z_true.",
         "",
     ]
     for band, row in est.items():
-        lines.append(f"- {band}: {row['nrmse_vs_true_z']:.3f}")
+        lines.append(f"- {band}: {row['nrmse_vs_true_z_rel']:.3f} ({row['nrmse_vs_true_z']:.3f})")
     cfg = results["config"]
     lines += [
         "",
@@ -270,12 +274,15 @@ def run_tracking(
         )
         for k in ("ki_4", "ki_10")
     }
-    est_rows = {
-        band: {
-            "nrmse_vs_true_z": estimate_nrmse(runs["ki_4"][band].z_hat, runs["ki_4"][band].z_true)
+    # The part of z an estimator trained on eq. 5 can recover (learn.dataset.BranchCentre).
+    _, centre = load_identification(out_dir / "identification.json", params)
+    est_rows = {}
+    for band in ("low_omega", "high_omega"):
+        res = runs["ki_4"][band]
+        est_rows[band] = {
+            "nrmse_vs_true_z": estimate_nrmse(res.z_hat, res.z_true),
+            "nrmse_vs_true_z_rel": estimate_nrmse(res.z_hat, res.z_true - centre(res.x1_true)),
         }
-        for band in ("low_omega", "high_omega")
-    }
     results = {
         "tables": tables,
         "estimators": est_rows,
@@ -298,7 +305,7 @@ def run_tracking(
     atomic_write_json(out_dir / "results.json", _finite(results))
     md = results_markdown(results)
     atomic_write_text(out_dir / "results.md", md)
-    figures.tracking_figures(out_dir, runs, reference)
+    figures.tracking_figures(out_dir, runs, reference, centre)
     if recorded is not None:
         result, loop_plant = recorded
         record_run(

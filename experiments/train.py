@@ -3,8 +3,11 @@
 Writes into DIR: ``data/<band>.npz|.json`` (the data sets), ``estimators/<band>.pt`` (checkpoints),
 ``estimators/<band>_loss.png`` (loss curves) and ``training.json`` (per estimator: final loss,
 validation NRMSE against z*, z_true and z_true_rel on held-out runs of both bands, epochs, wall
-time; per band: NRMSE(z*, z_true)). NRMSE = RMSE / std(reference), so the best constant
-predictor scores 1. Without ``--plant`` the plant model comes from ``srm identify`` run first.
+time; per band: NRMSE(z*, z_true) and the reconstruction's other figures). NRMSE = RMSE /
+std(reference), so the best constant predictor scores 1. z_true_rel is z_true less the part the
+static identification puts into hat R (``learn.dataset.BranchCentre``, from the identification's
+truth), the hysteresis that eq. 5 and the estimators can recover. Without ``--plant``,
+``srm identify`` runs first.
 """
 
 from __future__ import annotations
@@ -20,10 +23,17 @@ from typing import Any
 
 import numpy as np
 
-from control.plant_model import PlantModel
 from experiments.cli import add_common
+from experiments.identify import load_identification, run_identification
 from experiments.io import atomic_write_json
-from learn.dataset import BANDS, Dataset, generate_dataset, save_dataset
+from learn.dataset import (
+    BANDS,
+    Dataset,
+    generate_dataset,
+    nrmse,
+    reconstruct_hysteresis,
+    save_dataset,
+)
 from learn.estimator import EstimatorConfig, Normalisation, save_checkpoint
 from learn.train import TrainConfig, evaluate, plot_loss, train_estimator
 from twin.params import SRMParams, load_params
@@ -67,6 +77,12 @@ QUICK = Profile(
     lr=2e-2,
 )
 FEATURES = ("x1", "x2")  # Table I
+EQ5_FORM = "filtered"  # learn.dataset.reconstruct_hysteresis: the printed form rings at 25 Hz
+# Samples; the paper's 10 (0.4 s at 25 Hz) smooths each eq. 3 step over 0.4 s. Chosen once on the
+# default twin's training runs by NRMSE(z*, z_true_rel), filtered form, windows 2..14: steps
+# 1.53 0.61 0.40 0.37 0.49 0.50 0.44, sines 0.064 0.046 0.043 0.043 0.046 0.049 0.052; 8 is best
+# on both (the box's sidelobe at the rod's 4.8 Hz mode is 0.21 of its gain; noise stays low).
+EQ5_WINDOW = 8
 
 
 def _train_job(job: dict[str, Any]) -> dict[str, Any]:
@@ -102,7 +118,7 @@ def run_training(
     params: SRMParams,
     out_dir: str | Path,
     *,
-    plant: PlantModel | None,
+    identification: str | Path | None,
     quick: bool,
     seed: int,
     epochs: int | None = None,
@@ -110,7 +126,9 @@ def run_training(
 ) -> dict[str, Any]:
     """Generate both bands' data, train both estimators, write every file; returns training.json.
 
-    ``plant`` None: run ``srm identify`` first (DIR/identification.json). The two estimators train
+    ``identification``: an ``srm identify`` JSON for the plant model (and the branch centre that
+    z_true_rel is measured against); None: run ``srm identify`` first (DIR/identification.json).
+    The two estimators train
     side by side in two processes (one thread each) when there are 2 cores and no GPU.
     """
     import torch
@@ -125,12 +143,11 @@ def run_training(
             raise ValueError(f"epochs must be >= 1, got {epochs}")
         prof = Profile(**{**asdict(prof), "epochs": epochs})
     t_start = time.perf_counter()
-    plant_source = "given"
-    if plant is None:
-        from experiments.identify import run_identification
-
-        plant = run_identification(params, out, quick=quick, seed=seed)
-        plant_source = str(out / "identification.json")
+    if identification is None:
+        run_identification(params, out, quick=quick, seed=seed)
+        identification = out / "identification.json"
+    plant, centre = load_identification(identification, params)
+    plant_source = str(identification)
 
     data: dict[str, Dataset] = {}
     t0 = time.perf_counter()
@@ -138,7 +155,10 @@ def run_training(
         data[band] = generate_dataset(
             params,
             plant,
+            centre=centre,
             band=band,
+            eq5_form=EQ5_FORM,
+            eq5_window=EQ5_WINDOW,
             n_runs=prof.n_runs,
             n_held_out=prof.n_held_out,
             duration=prof.duration,
@@ -165,7 +185,10 @@ def run_training(
                 "band": band,
                 "features": ds.features(config.features, ds.train_runs),
                 "target": ds.z_star[runs],
-                "weight": (~ds.transient_mask()[runs]).astype(np.float32),
+                # The printed eq. 5 is garbage in the step transients; the filtered form is not.
+                "weight": None
+                if EQ5_FORM == "filtered"
+                else (~ds.transient_mask()[runs]).astype(np.float32),
                 "normalisation": Normalisation.from_dict(ds.normalisation),
                 "config": config,
                 "train": train_cfg,
@@ -193,10 +216,22 @@ def run_training(
                 f"one Adam step on one mini-batch of {prof.batch_size} random windows of "
                 f"{prof.window} samples; the first {prof.warmup} samples of a window are warm-up"
             ),
-            "z_true_rel": "z_true + R(x1) - hat R(x1): the true moment against the identified R",
+            "z_true_rel": (
+                "z_true - z_c(x1): the true hysteresis moment less its branch-centred part, "
+                "which the static identification puts into hat R (learn.dataset.BranchCentre)"
+            ),
+            "eq5_form": (
+                f"{EQ5_FORM}, window {EQ5_WINDOW} samples: every term of eq. 5 through the "
+                "derivative's moving-average window (learn.dataset.reconstruct_hysteresis); "
+                "paper_form_*: eq. 5 as printed with the paper's 10-sample window"
+            ),
             "validation": f"held-out runs, whole runs from a zero LSTM state, less {prof.warmup}",
             "final_loss": "mean loss of the last 1% of epochs, (1e4 z / N m)^2",
-            "loss_mask": "step transients (5 samples before to 20 after each redraw) excluded",
+            "loss_mask": (
+                "none: every sample counts"
+                if EQ5_FORM == "filtered"
+                else "step transients (5 samples before to 20 after each redraw) excluded"
+            ),
         },
         "data": {},
         "nrmse_z_star_vs_z_true": {},
@@ -206,6 +241,12 @@ def run_training(
     }
     for band, ds in data.items():
         rec = ds.reconstruction_report()
+        # The printed form of eq. 5 on the same data, for comparison.
+        printed = reconstruct_hysteresis(
+            ds.x1, ds.x2, ds.tau_applied, plant, rate=ds.rate, form="paper"
+        )  # with the paper's 10-sample window
+        rec["paper_form_vs_z_true"] = nrmse(printed, ds.z_true)
+        rec["paper_form_vs_z_true_rel"] = nrmse(printed, ds.z_true_rel)
         report["nrmse_z_star_vs_z_true"][band] = rec["vs_z_true"]
         report["data"][band] = {
             "file": f"data/{band}.npz",
@@ -273,23 +314,27 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--plant",
         default=None,
-        help="plant model JSON or DIR/identification.json (default: run srm identify first)",
+        help="DIR/identification.json from srm identify (default: run srm identify first)",
     )
     parser.add_argument("--epochs", type=int, default=None, help="override the profile's epochs")
 
 
 def run(args: argparse.Namespace) -> int:
     params = load_params(args.params)
-    plant = PlantModel.load(args.plant) if args.plant else None
     report = run_training(
-        params, args.out, plant=plant, quick=args.quick, seed=args.seed, epochs=args.epochs
+        params,
+        args.out,
+        identification=args.plant,
+        quick=args.quick,
+        seed=args.seed,
+        epochs=args.epochs,
     )
     out = Path(args.out)
     for band, row in report["estimators"].items():
         v = row["validation"]
-        cells = ", ".join(f"{b} {v[b]['vs_z_true']:.3f}" for b in v)
+        cells = ", ".join(f"{b} {v[b]['vs_z_true_rel']:.3f} ({v[b]['vs_z_true']:.3f})" for b in v)
         print(
-            f"{band}: NRMSE vs z_true on held-out runs: {cells} "
+            f"{band}: NRMSE vs z_true_rel (vs z_true) on held-out runs: {cells} "
             f"({row['epochs']} epochs, {row['wall_time_s']:.1f} s)"
         )
     for band, value in report["nrmse_z_star_vs_z_true"].items():

@@ -11,15 +11,20 @@ held over [t_k, t_{k+1}) (eq. 3's zero-order hold), tau_k = gamma A_k. The state
 was driven by the moment held over [t_{k-1}, t_k), so eq. 5 at t_k uses tau_{k-1} = gamma A_{k-1}
 (0 at k = 0), the same "applied" moment a controller knows at sample k (the "tau" feature).
 
-Two evaluation-only truths are stored: z_true, the twin's hysteresis moment of eq. 1b, and
-z_true_rel = z_true + R(x1) - hat R(x1), the same moment measured against the identified hat R
-instead of the twin's true R. A static identification of R absorbs the branch-averaged part of
-the hysteretic moment into hat R, so z* (and any estimator trained on it) can only approach
-z_true_rel; z_true_rel is also what eq. 6b's hat z has to supply next to hat R.
+Eq. 5 comes in two forms (``reconstruct_hysteresis``): "paper", as printed, and "filtered", with
+every term seen through the derivative's own moving-average window, which ``srm train`` uses. At
+25 Hz the rod's first mode (about 5 Hz) rings after each eq. 3 step; the printed form leaves hat K
+times that ringing in z* (NRMSE about 3 against the truth on the step data), the filtered form
+does not (about 0.5, nearly all of it the window's smoothing of the steps themselves).
 
-In step data the first samples after each redraw of A0 are transients that 25 Hz sampling does not
-resolve (the rod rings near 13 Hz and the regulators lag): z* is dominated there by the commanded
-tau jump and the smeared acceleration. ``transient_mask`` marks them so training can leave them out.
+Two evaluation-only truths are stored: z_true, the twin's hysteresis moment of eq. 1b, and
+z_true_rel = z_true - z_c(x1), the same moment less its branch-centred part z_c (``BranchCentre``).
+A static identification of R puts z_c into hat R, since no static map tells it from the rod's
+elasticity, so z* (and any estimator trained on it) can only approach z_true_rel; z_true_rel is
+also what eq. 6b's hat z has to supply next to hat R.
+
+``transient_mask`` marks the first samples after each redraw of A0 (the ringing and the regulator
+lag), for reports on the settled samples and for training on the printed form's z*.
 
 Normalisation (paper: "the z* sequences are normalized"): features are z-scored with the mean and
 standard deviation of the training runs (stored with the data and copied into each checkpoint);
@@ -45,6 +50,7 @@ BANDS = {"low_omega": "step", "high_omega": "sine"}  # band -> excitation (paper
 _BAND_INDEX = {"low_omega": 0, "high_omega": 1}  # mixed into the seeds so bands are independent
 RUN_ARRAYS = ("command", "tau", "x1", "x2", "z_star", "z_true", "z_true_rel", "tau_true")
 FEATURE_NAMES = ("x1", "x2", "tau")  # tau as a feature: the moment applied over the last sample
+TRUTH_ARRAYS = ("x1", "x2", "x1_true", "z_true", "tau_true")  # recorded per sample
 MA_WINDOW = 10  # samples; paper III.B: moving-average window of the filtered differentiation
 
 
@@ -62,23 +68,43 @@ class Plant(Protocol):
 # Eq. 5
 
 
-def filtered_derivative(x: np.ndarray, *, rate: float, window: int = MA_WINDOW) -> np.ndarray:
-    """Non-causal derivative along the last axis: the centred moving average of ``window`` first
-    differences, (x[k + w/2] - x[k - w/2]) / (w / rate); zero phase. Near the ends the window
-    shrinks symmetrically (to a central difference, and a one-sided one at the very ends)."""
-    x = np.asarray(x, dtype=float)
+def _window(n: int, window: int) -> tuple[np.ndarray, np.ndarray]:
+    """Sample spans [lo, hi] of the centred window at each of n samples, shrunk symmetrically
+    near the ends (to one interval at the very ends)."""
     if not (isinstance(window, int) and window >= 2 and window % 2 == 0):
         raise ValueError(f"window must be an even integer >= 2 samples, got {window!r}")
-    n = x.shape[-1]
     if n < 2:
-        raise ValueError(f"need at least 2 samples to differentiate, got {n}")
+        raise ValueError(f"need at least 2 samples, got {n}")
     k = np.arange(n)
     half = np.minimum(window // 2, np.minimum(k, n - 1 - k))
     lo = np.where(half > 0, k - half, k)
     hi = np.where(half > 0, k + half, k)
     lo[0], hi[0] = 0, 1
     lo[-1], hi[-1] = n - 2, n - 1
+    return lo, hi
+
+
+def filtered_derivative(x: np.ndarray, *, rate: float, window: int = MA_WINDOW) -> np.ndarray:
+    """Non-causal derivative along the last axis: the centred moving average of ``window`` first
+    differences, (x[k + w/2] - x[k - w/2]) / (w / rate); zero phase. Near the ends the window
+    shrinks symmetrically (to a central difference, and a one-sided one at the very ends)."""
+    x = np.asarray(x, dtype=float)
+    lo, hi = _window(x.shape[-1], window)
     return (x[..., hi] - x[..., lo]) * rate / (hi - lo)
+
+
+def window_mean(x: np.ndarray, *, window: int = MA_WINDOW) -> np.ndarray:
+    """The mean of x over the same spans as ``filtered_derivative`` (trapezoid rule), along the
+    last axis. ``filtered_derivative`` of x is exactly the span mean of x', so this is the
+    matching zero-phase filter for the other terms of eq. 5."""
+    x = np.asarray(x, dtype=float)
+    lo, hi = _window(x.shape[-1], window)
+    cum = np.zeros(x.shape)
+    cum[..., 1:] = np.cumsum(0.5 * (x[..., 1:] + x[..., :-1]), axis=-1)
+    return (cum[..., hi] - cum[..., lo]) / (hi - lo)
+
+
+EQ5_FORMS = ("filtered", "paper")
 
 
 def reconstruct_hysteresis(
@@ -89,17 +115,33 @@ def reconstruct_hysteresis(
     *,
     rate: float,
     window: int = MA_WINDOW,
+    form: str = "paper",
 ) -> np.ndarray:
     """Eq. 5: z* = tau - hat M(x1) hat x2' - hat C(x1, x2) x2 - hat D x2 - hat R(x1) (N m).
 
     x1 (rad), x2 (rad/s), tau (N m): arrays (..., samples) at ``rate`` Hz; hat x2' by
     ``filtered_derivative`` (the paper's non-causal moving-average differentiation).
+
+    ``form`` "paper": the other terms as sampled (eq. 5 as printed). "filtered": the other terms
+    through ``window_mean``, the mean over the span the derivative averages over, so every term
+    of the balance is seen through one filter and z* estimates the span mean of z. (For tau the
+    trapezoid rule treats the held moment tau_(k-1) as a sampled signal, which it nearly is: the
+    regulators' 20 ms lag smooths each step over about half a sample. The exact mean of an ideal
+    zero-order hold did worse on the twin's step data, NRMSE 1.01 against 0.50.) At 25 Hz this
+    matters: after a step the rod's first mode (about 5 Hz) rings, the moving-average derivative
+    removes the ringing from hat M hat x2' but hat R(x1) keeps it, and the printed form leaves
+    hat K times the ringing in z*, ten times the hysteresis moment on the default twin.
     """
+    if form not in EQ5_FORMS:
+        raise ValueError(f"form must be one of {EQ5_FORMS}, got {form!r}")
     x1, x2, tau = (np.asarray(a, dtype=float) for a in (x1, x2, tau))
     if not x1.shape == x2.shape == tau.shape:
         raise ValueError(f"x1, x2, tau must share a shape, got {x1.shape}, {x2.shape}, {tau.shape}")
     acc = filtered_derivative(x2, rate=rate, window=window)
-    return tau - plant.M(x1) * acc - plant.C(x1, x2) * x2 - plant.D * x2 - plant.R(x1)
+    rest = tau - plant.C(x1, x2) * x2 - plant.D * x2 - plant.R(x1)
+    if form == "filtered":
+        rest = window_mean(rest, window=window)
+    return rest - plant.M(x1) * acc
 
 
 def nrmse(pred: np.ndarray, ref: np.ndarray) -> float:
@@ -137,18 +179,18 @@ def simulate_run(
     params: Any, *, band: str, n_samples: int, twin_seed: int, excitation_seed: int
 ) -> dict[str, np.ndarray]:
     """One open-loop run of a fresh ``Twin(params, seed=twin_seed)``: arrays of shape (n_samples,)
-    for command (bar), tau = gamma A (N m), x1 (rad), x2 (rad/s) and the truths z_true and
-    tau_true (N m, the regulators' actual moment)."""
+    for command (bar), tau = gamma A (N m), x1 (rad), x2 (rad/s) and the truths x1_true (rad),
+    z_true and tau_true (N m, the regulators' actual moment)."""
     from twin.twin import Twin
 
     twin = Twin(params, seed=twin_seed)
     rate = twin.params.sensor.rate
     command = excitation(band, n_samples, rate=rate, rng=np.random.default_rng(excitation_seed))
-    out = {k: np.empty(n_samples) for k in ("x1", "x2", "z_true", "tau_true")}
+    out = {k: np.empty(n_samples) for k in TRUTH_ARRAYS}
     m = twin.reset()
     for k in range(n_samples):
         truth = twin.truth()
-        out["x1"][k], out["x2"][k] = m.x1, m.x2
+        out["x1"][k], out["x2"][k], out["x1_true"][k] = m.x1, m.x2, truth.x1
         out["z_true"][k], out["tau_true"][k] = truth.z_true, truth.tau
         m = twin.step(float(command[k]))
     out["command"] = command
@@ -165,15 +207,48 @@ def applied_moment(tau: np.ndarray) -> np.ndarray:
     return out
 
 
-def true_restorative(params: Any, x1: np.ndarray, *, points: int = 401) -> np.ndarray:
-    """The twin's true R(x1) (N m; ``Twin.reduction.R``), tabulated over the range of x1 and
-    interpolated. Evaluation only."""
-    from twin.twin import Twin
+@dataclass(frozen=True)
+class BranchCentre:
+    """The branch-centred part of the twin's hysteresis moment, z_c(x1) (N m). Evaluation only.
 
-    x1 = np.asarray(x1, dtype=float)
-    lo, hi = float(x1.min()), float(x1.max())
-    grid = np.linspace(lo - 0.05, hi + 0.05, points)
-    return np.interp(x1, grid, Twin(params).reduction.R(grid))
+    Paper II.C.2 identifies hat R from the centre of the quasi-static loop (the mean x1 of the two
+    branches at each moment). The hysteretic element's moment has a single-valued part along that
+    centre (inside its yield range it is stiff like a spring), and that part lands in hat R: no
+    static map can tell it from the rod's elasticity. ``z_c`` is it, measured on the twin's true
+    state during the identification's own staircase (``experiments.identify.true_branch_centre``):
+    at each command, the mean of z_true on the two branches against their mean true x1.
+    ``z_true - z_c(x1)`` is then the hysteresis that eq. 5 and the estimators can recover.
+
+    The loop depends on the path: a slow continuous ramp gives branch centres up to 4.6e-4 N m
+    away from the staircase's on the default twin (the Bouc-Wen element drifts under the small
+    reversals of each step's ringing), so the table must come from hat R's own staircase.
+    """
+
+    x1: np.ndarray  # rad, strictly increasing
+    z: np.ndarray  # N m
+
+    def __post_init__(self) -> None:
+        x1, z = np.asarray(self.x1, float), np.asarray(self.z, float)
+        if x1.ndim != 1 or x1.shape != z.shape or x1.size < 2:
+            raise ValueError(f"BranchCentre needs two equal 1-D tables, got {x1.shape}, {z.shape}")
+        if not np.all(np.diff(x1) > 0):
+            raise ValueError("BranchCentre.x1 must increase strictly")
+        object.__setattr__(self, "x1", x1)
+        object.__setattr__(self, "z", z)
+
+    def to_dict(self) -> dict[str, list[float]]:
+        return {"x1": self.x1.tolist(), "z": self.z.tolist()}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> BranchCentre:
+        try:
+            return cls(x1=np.asarray(data["x1"], float), z=np.asarray(data["z"], float))
+        except (KeyError, TypeError) as exc:
+            raise ValueError(f"not a branch centre table: missing or malformed {exc}") from None
+
+    def __call__(self, x1: np.ndarray) -> np.ndarray:
+        """z_c(x1) (N m); held at the end values beyond the loop (where z has saturated)."""
+        return np.interp(np.asarray(x1, dtype=float), self.x1, self.z)
 
 
 def simulate_runs_batched(
@@ -195,7 +270,7 @@ def simulate_runs_batched(
     commands = np.stack(
         [excitation(band, n_samples, rate=rate, rng=np.random.default_rng(es)) for _, es in seeds]
     )
-    out = {k: np.empty((len(seeds), n_samples)) for k in ("x1", "x2", "z_true", "tau_true")}
+    out = {k: np.empty((len(seeds), n_samples)) for k in TRUTH_ARRAYS}
     x1, x2 = batch.reset()
     steps = range(n_samples)
     if progress:
@@ -209,7 +284,7 @@ def simulate_runs_batched(
             mininterval=0.5,
         )
     for k in steps:
-        out["x1"][:, k], out["x2"][:, k] = x1, x2
+        out["x1"][:, k], out["x2"][:, k], out["x1_true"][:, k] = x1, x2, batch.truth_x1()
         out["z_true"][:, k], out["tau_true"][:, k] = batch.z_true(), batch.tau()
         x1, x2 = batch.step(commands[:, k])
     return [
@@ -240,7 +315,7 @@ class Dataset:
     x2: np.ndarray  # rad/s (sensor)
     z_star: np.ndarray  # N m, eq. 5 target
     z_true: np.ndarray  # N m, the twin's truth: evaluation only
-    z_true_rel: np.ndarray  # N m, z_true + R(x1) - hat R(x1): evaluation only
+    z_true_rel: np.ndarray  # N m, z_true - z_c(true x1) (``BranchCentre``): evaluation only
     tau_true: np.ndarray  # N m, the regulators' actual moment: evaluation only
     twin_seeds: tuple[int, ...]
     excitation_seeds: tuple[int, ...]
@@ -248,10 +323,14 @@ class Dataset:
     plant: dict[str, Any]  # the PlantModel used for eq. 5 (PlantModel.to_dict())
     params_digest: str
     normalisation: dict[str, Any] = field(default_factory=dict)  # of the training runs
+    eq5_form: str = "filtered"  # ``reconstruct_hysteresis`` form that made z_star
+    eq5_window: int = MA_WINDOW  # samples, the moving-average window that made z_star
 
     def __post_init__(self) -> None:
         if self.band not in BANDS:
             raise ValueError(f"band must be one of {tuple(BANDS)}, got {self.band!r}")
+        if self.eq5_form not in EQ5_FORMS:
+            raise ValueError(f"eq5_form must be one of {EQ5_FORMS}, got {self.eq5_form!r}")
         shape = self.x1.shape
         if len(shape) != 2 or shape[0] < 1 or shape[1] < 2:
             raise ValueError(f"runs must be (runs >= 1, samples >= 2), got {shape}")
@@ -350,17 +429,21 @@ def generate_dataset(
     params: Any,
     plant: Any,
     *,
+    centre: BranchCentre,
     band: str,
     n_runs: int,
     n_held_out: int,
     duration: float,
     seed: int,
+    eq5_form: str = "filtered",
+    eq5_window: int = MA_WINDOW,
     workers: int | None = None,
     progress: bool = True,
 ) -> Dataset:
     """Simulate ``n_runs`` independent open-loop runs of ``duration`` s (the last ``n_held_out``
-    are held out) and reconstruct z* by eq. 5 with ``plant``. The runs step together on one
-    ``BatchTwin``; ``workers``: its threads (default all cores)."""
+    are held out) and reconstruct z* by eq. 5 with ``plant``. ``centre``: the twin's exact branch
+    centre from the identification that made ``plant`` (for z_true_rel). The runs step together
+    on one ``BatchTwin``; ``workers``: its threads (default all cores)."""
     if band not in BANDS:
         raise ValueError(f"band must be one of {tuple(BANDS)}, got {band!r}")
     if not (n_runs >= 2 and 1 <= n_held_out < n_runs):
@@ -384,10 +467,15 @@ def generate_dataset(
     arrays["z_true"] = np.stack([r["z_true"] for r in runs])
     arrays["tau_true"] = np.stack([r["tau_true"] for r in runs])
     arrays["z_star"] = reconstruct_hysteresis(
-        arrays["x1"], arrays["x2"], applied_moment(arrays["tau"]), plant, rate=rate
+        arrays["x1"],
+        arrays["x2"],
+        applied_moment(arrays["tau"]),
+        plant,
+        rate=rate,
+        window=eq5_window,
+        form=eq5_form,
     )
-    r_true = true_restorative(params, arrays["x1"])
-    arrays["z_true_rel"] = arrays["z_true"] + r_true - plant.R(arrays["x1"])
+    arrays["z_true_rel"] = arrays["z_true"] - centre(np.stack([r["x1_true"] for r in runs]))
     return Dataset(
         band=band,
         rate=float(rate),
@@ -397,6 +485,8 @@ def generate_dataset(
         held_out=tuple(range(n_runs - n_held_out, n_runs)),
         plant=plant.to_dict() if hasattr(plant, "to_dict") else {"type": type(plant).__name__},
         params_digest=params.digest(),
+        eq5_form=eq5_form,
+        eq5_window=eq5_window,
         **arrays,
     )
 
@@ -442,7 +532,8 @@ def save_dataset(ds: Dataset, path: str | Path) -> tuple[Path, Path]:
         "params_digest": ds.params_digest,
         "reconstruction": {
             "eq": 5,
-            "moving_average_window": MA_WINDOW,
+            "form": ds.eq5_form,
+            "moving_average_window": ds.eq5_window,
             "tau": "gamma A_{k-1}, the moment held over [t_{k-1}, t_k)",
             "nrmse": ds.reconstruction_report(),
         },
@@ -511,5 +602,7 @@ def load_dataset(
         plant=meta["plant"],
         params_digest=meta["params_digest"],
         normalisation=meta["normalisation"],
+        eq5_form=meta["reconstruction"].get("form", "paper"),
+        eq5_window=int(meta["reconstruction"]["moving_average_window"]),
         **{name: arrays[name] for name in RUN_ARRAYS},
     )

@@ -393,6 +393,23 @@ def test_identified_model_stays_close_with_hysteresis(with_hysteresis):
     assert 0.5 * red.D < idn.plant.D < 1.5 * red.D
 
 
+def test_hat_r_holds_the_branch_centred_part_of_the_hysteresis(params, with_hysteresis):
+    """hat R - R is, up to the gravity-bent shape's departure from the CC arc, the hysteretic
+    moment's branch-centred part z_c, read from the truth along the same staircase; and the
+    log lines up with the identified loop (the replay is the same path)."""
+    from experiments.identify import true_branch_centre
+
+    idn, red = with_hysteresis
+    centre = true_branch_centre(params, seed=0, sweep=QUICK)
+    noise = idn.sweep.noise
+    # The centre's x1 is the identified x1_mean without the sensor noise (10-sample means).
+    assert np.max(np.abs(centre.x1 - idn.sweep.x1_mean)) < 5 * noise / np.sqrt(10)
+    x1 = centre.x1[np.abs(idn.sweep.command) < 1.8]
+    absorbed = np.asarray(idn.plant.R(x1)) - np.asarray(red.R(x1))
+    left = absorbed - centre(x1)
+    assert np.sqrt(np.mean(left**2)) < 0.4 * np.sqrt(np.mean(absorbed**2))
+
+
 def test_nominal_inertia_is_the_uniform_rod(params):
     inertia = nominal_inertia(params)
     mu, length = params.mass_per_length, params.geometry.length
@@ -414,7 +431,7 @@ def test_srm_identify_quick_writes_json_and_figure(tmp_path):
     assert len(data["restorative"]["a"]) == 5 and len(data["restorative"]["b"]) == 5
     assert set(data["r2"]) == {"restorative", "damping"}
     assert {"window", "r2", "sigma"} <= set(data["damping_fit"])
-    assert {"D", "x1", "R", "M"} <= set(data["truth"])
+    assert {"D", "x1", "R", "M", "branch_centre"} <= set(data["truth"])
     loop = data["loop"]
     assert len(loop["x1_ascending"]) == len(loop["x1_descending"]) == len(loop["tau"])
     plant = PlantModel.load(tmp_path / "identification.json")

@@ -10,12 +10,14 @@ from scipy.integrate import solve_ivp
 
 from control.plant_model import PlantModel, RestorativeMap, RodInertia
 from learn.dataset import (
+    BranchCentre,
     Dataset,
     filtered_derivative,
     load_dataset,
     nrmse,
     reconstruct_hysteresis,
     save_dataset,
+    window_mean,
 )
 
 RATE = 25.0  # Hz
@@ -112,6 +114,70 @@ def test_eq5_needs_every_term(synthetic):
     for wrong in (no_inertia, no_damping):
         bad = nrmse(reconstruct_hysteresis(x1, x2, tau, wrong, rate=RATE)[inner], z[inner])
         assert bad > 3 * good
+
+
+def test_window_mean_is_the_derivatives_span_mean():
+    """filtered_derivative(x) is the span mean of x'; window_mean over the same spans matches it
+    (exact for polynomials up to the trapezoid rule's degree), so the filtered eq. 5 is one filter
+    applied to every term."""
+    t = np.arange(300) / RATE
+    x = 0.2 * t**3 - t**2 + 3.0 * t
+    dx = 0.6 * t**2 - 2.0 * t + 3.0
+    inner = slice(5, -5)
+    h = 5 / RATE
+    # The exact span mean of a quadratic: its value plus its curvature times h^2 / 6.
+    exact = dx + 1.2 * h**2 / 6.0
+    np.testing.assert_allclose(filtered_derivative(x, rate=RATE)[inner], exact[inner], rtol=1e-9)
+    trapezoid = dx + 1.2 * (h**2 / 6.0 + (1 / RATE) ** 2 / 12.0)  # + the rule's own error
+    np.testing.assert_allclose(window_mean(dx)[inner], trapezoid[inner], rtol=1e-9)
+    np.testing.assert_allclose(window_mean(np.full((2, 40), 3.5)), 3.5)
+
+
+def test_filtered_eq5_removes_unresolved_ringing():
+    """A stiff plant (5 Hz, damping ratio 0.1) under steps through a 20 ms first-order regulator,
+    like the twin's: at 25 Hz the printed eq. 5 keeps hat K times the ringing in z*, the
+    filtered form recovers the span mean of z."""
+    plant = PlantModel(
+        inertia=RodInertia(mass_per_length=10.0, length=0.5),
+        damping=0.4,
+        restorative=RestorativeMap(a=(62.0, 0, 0, 0, 0), b=(62.0, 0, 0, 0, 0), c=0.0),
+    )
+    lag = 0.02  # s
+    times = np.arange(round(30 * RATE)) / RATE
+    levels = np.repeat(np.random.default_rng(0).uniform(-1, 1, 10), times.size // 10)
+
+    def f(t, s):
+        x1, x2, z, u = s
+        command = levels[min(int(t * RATE), times.size - 1)]
+        acc = (u - plant.D * x2 - plant.R(x1) - z) / plant.M(x1)
+        return [x2, float(acc), 1.5 * x2 - 3.0 * abs(x2) * z, (command - u) / lag]
+
+    sol = solve_ivp(f, (0, times[-1]), [0, 0, 0, 0], t_eval=times, max_step=1e-3, rtol=1e-8)
+    x1, x2, z, _ = sol.y
+    tau = np.r_[0.0, levels[:-1]]  # the moment commanded over the period that ended at t_k
+    printed = reconstruct_hysteresis(x1, x2, tau, plant, rate=RATE, form="paper")
+    filtered = reconstruct_hysteresis(x1, x2, tau, plant, rate=RATE, form="filtered")
+    ref = window_mean(z)
+    assert nrmse(filtered, ref) < 0.3  # measured 0.19
+    assert nrmse(printed, ref) > 5.0  # measured 7.2
+
+
+def test_eq5_rejects_an_unknown_form():
+    with pytest.raises(ValueError, match="form must be one of"):
+        reconstruct_hysteresis(
+            np.zeros(20), np.zeros(20), np.zeros(20), _synthetic_plant(), rate=RATE, form="x"
+        )
+
+
+def test_branch_centre_round_trip_and_checks():
+    c = BranchCentre(x1=np.array([-1.0, 0.0, 2.0]), z=np.array([-1e-3, 0.0, 1e-3]))
+    back = BranchCentre.from_dict(json.loads(json.dumps(c.to_dict())))
+    np.testing.assert_array_equal(back.z, c.z)
+    np.testing.assert_allclose(c(np.array([-3.0, -0.5, 1.0, 5.0])), [-1e-3, -5e-4, 5e-4, 1e-3])
+    with pytest.raises(ValueError, match="increase strictly"):
+        BranchCentre(x1=np.array([0.0, 0.0]), z=np.zeros(2))
+    with pytest.raises(ValueError, match="not a branch centre"):
+        BranchCentre.from_dict({"x1": [0.0, 1.0]})
 
 
 def test_eq5_checks_shapes():
