@@ -331,6 +331,10 @@ class Dataset:
             raise ValueError(f"band must be one of {tuple(BANDS)}, got {self.band!r}")
         if self.eq5_form not in EQ5_FORMS:
             raise ValueError(f"eq5_form must be one of {EQ5_FORMS}, got {self.eq5_form!r}")
+        if not (
+            isinstance(self.eq5_window, int) and self.eq5_window >= 2 and self.eq5_window % 2 == 0
+        ):
+            raise ValueError(f"eq5_window must be an even integer >= 2, got {self.eq5_window!r}")
         shape = self.x1.shape
         if len(shape) != 2 or shape[0] < 1 or shape[1] < 2:
             raise ValueError(f"runs must be (runs >= 1, samples >= 2), got {shape}")

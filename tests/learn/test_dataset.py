@@ -206,6 +206,8 @@ def _dataset(band: str = "low_omega", seed: int = 0, runs: int = 3, n: int = 200
         held_out=(runs - 1,),
         plant=_synthetic_plant().to_dict(),
         params_digest="0123456789abcdef",
+        eq5_form="filtered",
+        eq5_window=8,
         **arr,
     )
 
@@ -221,6 +223,7 @@ def test_round_trip(tmp_path):
         np.testing.assert_array_equal(getattr(back, name), getattr(ds, name))
     assert back.held_out == ds.held_out and back.twin_seeds == ds.twin_seeds
     assert back.normalisation == ds.normalisation
+    assert (back.eq5_form, back.eq5_window) == ("filtered", 8)
     assert PlantModel.from_dict(back.plant).to_dict() == ds.plant
     info = json.loads(meta.read_text())
     assert info["band"] == "low_omega" and info["rate"] == RATE
