@@ -19,6 +19,7 @@ from control.identification import (
     DecayConfig,
     Identification,
     SweepConfig,
+    SweepResult,
     identify,
     static_sweep,
 )
@@ -59,15 +60,10 @@ class _TruthRecorder:
         return m
 
 
-def true_branch_centre(params: SRMParams, *, seed: int, sweep: SweepConfig) -> BranchCentre:
-    """``BranchCentre`` of the loop that ``identify(params, seed=seed, sweep=sweep)`` measures:
-    the same staircase on the same twin (deterministic, so the same path), read from the truth
-    over the same settled windows that give the identified x1."""
-    from twin.twin import Twin  # evaluation only
-
-    rec = _TruthRecorder(Twin(params=params, seed=seed))
-    loop = static_sweep(rec, sample_rate=params.sensor.rate, config=sweep)
-    log = np.asarray(rec.log)
+def branch_centre_from_log(loop: SweepResult, log: np.ndarray, sweep: SweepConfig) -> BranchCentre:
+    """``BranchCentre`` from the staircase ``loop`` and the ``_TruthRecorder`` log of the twin it
+    ran on, read over the same settled windows that give the identified x1."""
+    log = np.asarray(log, dtype=float)
     k, n = sweep.settle_samples, loop.command.size
     # The branches' holds are the last samples of the log; each result is its last k samples.
     ends_up = len(log) - loop.hold_ascending.sum() - loop.hold_descending.sum()
@@ -76,12 +72,22 @@ def true_branch_centre(params: SRMParams, *, seed: int, sweep: SweepConfig) -> B
     windows = np.stack([log[e + 1 - k : e + 1] for e in np.concatenate([ends_up, ends_dn])])
     measured = windows[:, :, 0].mean(axis=1)
     if not np.array_equal(measured, np.r_[loop.x1_ascending, loop.x1_descending[-2::-1]]):
-        raise RuntimeError("true_branch_centre: the log does not line up with the sweep's holds")
+        raise RuntimeError("branch centre: the truth log does not line up with the sweep's holds")
     x1, z = windows[:, :, 1].mean(axis=1), windows[:, :, 2].mean(axis=1)
     top = n - 1  # shared by both branches
     x_mean = 0.5 * (x1[:n] + np.r_[x1[n:][::-1], x1[top]])
     z_mean = 0.5 * (z[:n] + np.r_[z[n:][::-1], z[top]])
     return BranchCentre(x1=x_mean, z=z_mean)
+
+
+def true_branch_centre(params: SRMParams, *, seed: int, sweep: SweepConfig) -> BranchCentre:
+    """``BranchCentre`` of the loop that ``identify(params, seed=seed, sweep=sweep)`` measures,
+    by replaying its staircase on the same twin (deterministic, so the same path)."""
+    from twin.twin import Twin  # evaluation only
+
+    rec = _TruthRecorder(Twin(params=params, seed=seed))
+    loop = static_sweep(rec, sample_rate=params.sensor.rate, config=sweep)
+    return branch_centre_from_log(loop, np.asarray(rec.log), sweep)
 
 
 def load_identification(path: str | Path, params: SRMParams) -> tuple[PlantModel, BranchCentre]:
@@ -106,7 +112,9 @@ def load_identification(path: str | Path, params: SRMParams) -> tuple[PlantModel
     return plant, true_branch_centre(params, seed=int(data["meta"]["seed"]), sweep=sweep)
 
 
-def _truth(params: SRMParams, idn: Identification, seed: int, sweep: SweepConfig) -> dict[str, Any]:
+def _truth(
+    params: SRMParams, idn: Identification, seed: int, centre: BranchCentre
+) -> dict[str, Any]:
     """The twin's own D, R(x1), M(x1) over the identified range and the exact branch centre of
     the identified loop, with the estimates beside them."""
     from twin.twin import Twin  # evaluation only, after the identification is complete
@@ -121,7 +129,6 @@ def _truth(params: SRMParams, idn: Identification, seed: int, sweep: SweepConfig
     tau = idn.sweep.tau
     span = float(tau.max() - tau.min())
     d_true = float(red.D)
-    centre = true_branch_centre(params, seed=seed, sweep=sweep)
     return {
         "branch_centre": centre.to_dict(),
         "D": d_true,
@@ -197,10 +204,27 @@ def run_identification(
     decay = decay or DecayConfig()
     n_holds = 2 * sweep.commands().size - 1
     t0 = time.perf_counter()
+    recorders: list[_TruthRecorder] = []
+
+    def recording_twin(p: SRMParams, s: int) -> _TruthRecorder:
+        from twin.twin import Twin
+
+        recorders.append(_TruthRecorder(Twin(params=p, seed=s)))
+        return recorders[-1]
+
     with tqdm(total=n_holds, desc="static sweep", unit="hold", disable=not progress) as bar:
-        idn = identify(params, seed=seed, sweep=sweep, decay=decay, progress=bar.update)
+        idn = identify(
+            params,
+            seed=seed,
+            sweep=sweep,
+            decay=decay,
+            progress=bar.update,
+            twin_factory=recording_twin,
+        )
     wall = time.perf_counter() - t0
-    truth = _truth(params, idn, seed, sweep)
+    # The first twin ran the staircase; its truth log gives the loop's exact branch centre.
+    centre = branch_centre_from_log(idn.sweep, np.asarray(recorders[0].log), sweep)
+    truth = _truth(params, idn, seed, centre)
 
     fit, dmp = idn.restorative, idn.damping
     result = {
