@@ -128,8 +128,8 @@ def run_training(
 
     ``identification``: an ``srm identify`` JSON for the plant model (and the branch centre that
     z_true_rel is measured against); None: run ``srm identify`` first (DIR/identification.json).
-    The two estimators train
-    side by side in two processes (one thread each) when there are 2 cores and no GPU.
+    The two estimators train side by side in two processes (one thread each) when there are 2
+    cores and no GPU.
     """
     import torch
 

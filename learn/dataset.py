@@ -14,8 +14,9 @@ was driven by the moment held over [t_{k-1}, t_k), so eq. 5 at t_k uses tau_{k-1
 Eq. 5 comes in two forms (``reconstruct_hysteresis``): "paper", as printed, and "filtered", with
 every term seen through the derivative's own moving-average window, which ``srm train`` uses. At
 25 Hz the rod's first mode (about 5 Hz) rings after each eq. 3 step; the printed form leaves hat K
-times that ringing in z* (NRMSE about 3 against the truth on the step data), the filtered form
-does not (about 0.5, nearly all of it the window's smoothing of the steps themselves).
+times that ringing in z* (NRMSE 3.75 against z_true_rel on the default step data), the filtered
+form does not (0.37 with ``srm train``'s 8-sample window; most of what is left is the window's
+smoothing of each step's own change of z).
 
 Two evaluation-only truths are stored: z_true, the twin's hysteresis moment of eq. 1b, and
 z_true_rel = z_true - z_c(x1), the same moment less its branch-centred part z_c (``BranchCentre``).
@@ -127,10 +128,10 @@ def reconstruct_hysteresis(
     of the balance is seen through one filter and z* estimates the span mean of z. (For tau the
     trapezoid rule treats the held moment tau_(k-1) as a sampled signal, which it nearly is: the
     regulators' 20 ms lag smooths each step over about half a sample. The exact mean of an ideal
-    zero-order hold did worse on the twin's step data, NRMSE 1.01 against 0.50.) At 25 Hz this
-    matters: after a step the rod's first mode (about 5 Hz) rings, the moving-average derivative
-    removes the ringing from hat M hat x2' but hat R(x1) keeps it, and the printed form leaves
-    hat K times the ringing in z*, ten times the hysteresis moment on the default twin.
+    zero-order hold did worse on the twin's step data, NRMSE 1.01 against 0.50 at 10 samples.)
+    At 25 Hz this matters: after a step the rod's first mode (about 5 Hz) rings, the moving-average
+    derivative removes the ringing from hat M hat x2' but hat R(x1) keeps it, and the printed
+    form leaves hat K times the ringing in z*, ten times the hysteresis moment on the default twin.
     """
     if form not in EQ5_FORMS:
         raise ValueError(f"form must be one of {EQ5_FORMS}, got {form!r}")

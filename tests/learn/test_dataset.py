@@ -118,8 +118,8 @@ def test_eq5_needs_every_term(synthetic):
 
 def test_window_mean_is_the_derivatives_span_mean():
     """filtered_derivative(x) is the span mean of x'; window_mean over the same spans matches it
-    (exact for polynomials up to the trapezoid rule's degree), so the filtered eq. 5 is one filter
-    applied to every term."""
+    (both exact here, the trapezoid rule up to its known error term), so the filtered eq. 5 is one
+    filter applied to every term."""
     t = np.arange(300) / RATE
     x = 0.2 * t**3 - t**2 + 3.0 * t
     dx = 0.6 * t**2 - 2.0 * t + 3.0
