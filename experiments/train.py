@@ -283,6 +283,7 @@ def run_training(
             "device": res["device"],
             "validation": validation,
             "nrmse_vs_true_z": validation[band]["vs_z_true"],
+            "nrmse_vs_true_z_rel": validation[band]["vs_z_true_rel"],
         }
         ckpt = save_checkpoint(
             out / "estimators" / f"{band}.pt",
@@ -300,10 +301,12 @@ def run_training(
             "checkpoint": str(ckpt.relative_to(out)),
             "loss_curve": str(png.relative_to(out)),
         }
+    # The multi-modal design's premise: each estimator is the better one on its own band.
     for band in BANDS:
-        own = report["estimators"][band]["validation"][band]["vs_z_true"]
-        others = [report["estimators"][b]["validation"][band]["vs_z_true"] for b in BANDS]
-        report["estimators"][band]["best_in_own_band"] = bool(own <= min(others))
+        for ref, key in (("vs_z_true_rel", "best_in_own_band"), ("vs_z_true", "best_vs_z_true")):
+            own = report["estimators"][band]["validation"][band][ref]
+            others = [report["estimators"][b]["validation"][band][ref] for b in BANDS]
+            report["estimators"][band][key] = bool(own <= min(others))
     report["wall_time_s"]["total"] = time.perf_counter() - t_start
     atomic_write_json(out / "training.json", report)
     return report

@@ -159,6 +159,14 @@ def test_each_estimator_beats_a_constant_on_held_out_runs_of_its_band(trained, b
 
 
 @pytest.mark.slow
+def test_each_estimator_is_the_better_one_on_its_own_band(trained):
+    """The premise of the multi-modal design (paper IV.B), against z_true_rel."""
+    _, report = trained
+    for band in ("low_omega", "high_omega"):
+        assert report["estimators"][band]["best_in_own_band"], band
+
+
+@pytest.mark.slow
 def test_high_omega_estimator_beats_a_constant_even_against_the_raw_z_true(trained):
     """On sines z saturates over most of each cycle, so little of it is branch-centred and even
     the element's raw moment is recovered (on steps it is not: see training.json)."""
