@@ -95,14 +95,16 @@ def load_identification(path: str | Path, params: SRMParams) -> tuple[PlantModel
     with ``params``; a file without the centre (older runs) gets it recomputed from its seed and
     sweep, which replay the same staircase."""
     path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"{path} is missing: run `srm identify --out {path.parent}` first")
     data = json.loads(path.read_text())
     if not isinstance(data, dict) or "plant" not in data or "meta" not in data:
         raise ValueError(f"{path}: not an identification.json written by srm identify")
     digest = data["meta"].get("params_digest")
     if digest != params.digest():
         raise ValueError(
-            f"{path}: identified with parameters {digest}, expected {params.digest()} "
-            "(rerun srm identify)"
+            f"{path} was identified on parameters {digest}, not the given ones "
+            f"({params.digest()}): pass the same --params, or rerun `srm identify`"
         )
     plant = PlantModel.from_dict(data["plant"])
     centre = data.get("truth", {}).get("branch_centre")

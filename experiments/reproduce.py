@@ -14,7 +14,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-from control.plant_model import PlantModel
 from experiments.cli import add_common
 from experiments.io import atomic_write_json
 from twin.params import SRMParams, load_params
@@ -69,13 +68,12 @@ def run_reproduce(
     t0 = time.perf_counter()
     if reusable(out, manifest, "identify", key):
         print(f"identify: reusing {out / 'identification.json'}")
-        plant = PlantModel.load(out / "identification.json")
     else:
         # Forget the old entry first: a stage that fails half way must not look reusable.
         manifest.pop("identify", None)
         manifest.pop("train", None)
         atomic_write_json(out / MANIFEST, manifest)
-        plant = run_identification(params, out, quick=quick, seed=seed)
+        run_identification(params, out, quick=quick, seed=seed)
         manifest["identify"] = {"key": key}
         atomic_write_json(out / MANIFEST, manifest)
     timings["identify_s"] = time.perf_counter() - t0
@@ -95,7 +93,7 @@ def run_reproduce(
     timings["train_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    results = run_tracking(params, out, plant=plant, quick=quick, seed=seed)
+    results = run_tracking(params, out, quick=quick, seed=seed)
     timings["track_s"] = time.perf_counter() - t0
     manifest["timings"] = timings
     atomic_write_json(out / MANIFEST, manifest)

@@ -8,7 +8,6 @@ plant model. RMSE is taken on the twin's true tip angle (the paper could only us
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import time
 from dataclasses import dataclass
@@ -229,18 +228,21 @@ def run_tracking(
     params: SRMParams,
     out_dir: Path,
     *,
-    plant: PlantModel,
     quick: bool,
     seed: int,
     record: bool = True,
 ) -> dict[str, Any]:
-    """Run every scheme, write results.json, results.md, the figures and the recording."""
+    """Run every scheme, write results.json, results.md, the figures and the recording.
+
+    The plant model, and the branch centre that z_true_rel is measured against, come from
+    DIR/identification.json (refused when made with other parameters)."""
     from tqdm import tqdm
 
     from experiments import figures
 
     t0 = time.perf_counter()
     out_dir = Path(out_dir)
+    plant, centre = load_identification(out_dir / "identification.json", params)
     # The loop runs at the sensor rate: the plant was identified and the LSTMs trained at it
     # (another rate is another parameter file, run through the whole pipeline).
     rate = params.sensor.rate
@@ -274,8 +276,7 @@ def run_tracking(
         )
         for k in ("ki_4", "ki_10")
     }
-    # The part of z an estimator trained on eq. 5 can recover (learn.dataset.BranchCentre).
-    _, centre = load_identification(out_dir / "identification.json", params)
+    # Against the part of z an estimator trained on eq. 5 can recover (BranchCentre) too.
     est_rows = {}
     for band in ("low_omega", "high_omega"):
         res = runs["ki_4"][band]
@@ -337,17 +338,6 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
-    ident = out / "identification.json"
-    if not ident.exists():
-        raise FileNotFoundError(f"{ident} is missing: run `srm identify --out {out}` first")
-    params = load_params(args.params)
-    digest = json.loads(ident.read_text()).get("meta", {}).get("params_digest")
-    if digest != params.digest():
-        raise ValueError(
-            f"{ident} was identified on parameters {digest}, not the given ones "
-            f"({params.digest()}): pass the same --params, or rerun `srm identify`"
-        )
-    plant = PlantModel.load(ident)
-    run_tracking(params, out, plant=plant, quick=args.quick, seed=args.seed)
+    run_tracking(load_params(args.params), out, quick=args.quick, seed=args.seed)
     print(f"wrote {out / 'results.json'} and {out / 'results.md'}")
     return 0
