@@ -32,7 +32,7 @@ DEFAULT_EPS = 1.0e-2  # rad/s: the boundary layer of kappa (7b), not given in th
 
 
 class DynamicsModel(Protocol):
-    """hat M, hat C, hat D, hat R (control.plant_model.PlantModel, or a twin's true reduction)."""
+    """hat M, hat C, hat D, hat R (a ``PlantModel``, or a twin's true reduction)."""
 
     def M(self, x1: Any) -> Any: ...
     def C(self, x1: Any, x2: Any) -> Any: ...

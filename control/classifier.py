@@ -19,8 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-from control.references import concatenate, sine_reference, step_reference
+from srm.control.references import concatenate, sine_reference, step_reference
 
 LOW_OMEGA = 0  # mode index: the low-omega (step-trained) estimator
 HIGH_OMEGA = 1  # mode index: the high-omega (sine-trained) estimator

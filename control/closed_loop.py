@@ -18,12 +18,11 @@ from typing import Protocol
 
 import numpy as np
 import scipy.linalg
-
-from control.baseline import BaselineController, BaselineGains, DynamicsModel, ModelTables
-from control.estimators import Estimator, OracleEstimator, ZeroEstimator
-from control.multimodal import MultiModalEstimator
-from control.references import Reference
-from twin.twin import SimulationDiverged
+from srm.control.baseline import BaselineController, BaselineGains, DynamicsModel, ModelTables
+from srm.control.estimators import Estimator, OracleEstimator, ZeroEstimator
+from srm.control.multimodal import MultiModalEstimator
+from srm.control.references import Reference
+from srm.twin.twin import SimulationDiverged
 
 SCHEMES = ("baseline", "low_omega", "high_omega", "multi_modal")  # the paper's four (Section V)
 
@@ -451,8 +450,8 @@ def setpoint_stability_on_twin(
     a relay of size rho2 once |s| > eps) sampled at the control rate leaves a bounded limit cycle
     of about 1-2 mrad on the default twin, which no longer shrinks.
     """
-    from twin.params import load_params
-    from twin.twin import SimulationDiverged, Twin
+    from srm.twin.params import load_params
+    from srm.twin.twin import SimulationDiverged, Twin
 
     base = params if params is not None else load_params()
     p = base.replace(sensor={"rate": float(rate), "angle_noise": 0.0})  # type: ignore[attr-defined]
@@ -481,7 +480,7 @@ def setpoint_stability_on_twin(
 
 
 def _step_hold(level: float, hold: float, rate: float) -> Reference:
-    from control.references import step_reference
+    from srm.control.references import step_reference
 
     return step_reference([level], dwell=hold, rate=rate)
 

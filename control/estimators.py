@@ -71,7 +71,7 @@ class LearnedEstimator:
     @classmethod
     def from_checkpoint(cls, path: str | Path, *, name: str | None = None) -> LearnedEstimator:
         """Load a learn.estimator checkpoint as its plain-numpy streaming form."""
-        from learn.estimator import StreamingEstimator
+        from srm.learn.estimator import StreamingEstimator
 
         return cls(StreamingEstimator.from_checkpoint(path), name=name or Path(path).stem)
 

@@ -33,9 +33,8 @@ from typing import Any, Protocol
 
 import numpy as np
 from scipy.signal import butter, hilbert, sosfiltfilt
-
-from control.plant_model import PlantModel, RestorativeMap, RodInertia
-from twin.params import SRMParams
+from srm.control.plant_model import PlantModel, RestorativeMap, RodInertia
+from srm.twin.params import SRMParams
 
 
 class IdentificationError(ValueError):
@@ -1029,7 +1028,7 @@ def nominal_inertia(params: SRMParams) -> RodInertia:
 
 
 def _default_twin(params: SRMParams, seed: int) -> BlackBox:
-    from twin.twin import Twin  # the twin is only needed when an experiment runs
+    from srm.twin.twin import Twin  # the twin is only needed when an experiment runs
 
     return Twin(params=params, seed=seed)
 

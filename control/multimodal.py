@@ -13,10 +13,9 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-
-from control.classifier import HIGH_OMEGA, LOW_OMEGA, NFFT, W_L, WINDOW, classify_modes
-from control.estimators import Estimator
-from control.references import Reference
+from srm.control.classifier import HIGH_OMEGA, LOW_OMEGA, NFFT, W_L, WINDOW, classify_modes
+from srm.control.estimators import Estimator
+from srm.control.references import Reference
 
 
 class MultiModalEstimator:

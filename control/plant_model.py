@@ -9,8 +9,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from experiments.io import atomic_write_text
+from srm.twin.atomic import atomic_write_text
 
 _QUAD_POINTS = 257  # Simpson nodes along the arc for the CC inertia integral
 _TABLE_POINTS = 721  # tabulation of M(x1) over the operating range

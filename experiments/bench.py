@@ -20,12 +20,11 @@ from typing import Any
 
 import mujoco
 import numpy as np
-
-from experiments.cli import add_common
-from experiments.io import atomic_write_json
-from twin.params import SRMParams, load_params
-from twin.pneumatics import command_to_pressures
-from twin.twin import Twin
+from srm.experiments.cli import add_common
+from srm.twin.atomic import atomic_write_json
+from srm.twin.params import SRMParams, load_params
+from srm.twin.pneumatics import command_to_pressures
+from srm.twin.twin import Twin
 
 
 def _per_call(fn: Callable[[], object], n: int) -> float:
@@ -53,8 +52,8 @@ def alternate(
 def bench_step_overhead(params: SRMParams, *, samples: int, repeats: int) -> dict[str, float]:
     """A full twin sample (element, pneumatics, sensor, reduction) over bare mj_steps of the same
     model without the element, for the native plugin and for the Python element side by side."""
-    from twin import plugin
-    from twin.mjcf import build_xml
+    from srm.twin import plugin
+    from srm.twin.mjcf import build_xml
 
     native = Twin(params, seed=0, native=None)
     python = Twin(params, seed=0, native=False)
@@ -103,8 +102,8 @@ def bench_step_overhead(params: SRMParams, *, samples: int, repeats: int) -> dic
 def bench_realtime(params: SRMParams, *, seconds: float) -> float:
     """Simulated seconds per wall second of the twin, one thread, under the baseline law at the
     default control rate (the twin's own 1-DoF model stands in for the identified one)."""
-    from control.closed_loop import TwinPlant, make_controller, run_closed_loop
-    from control.references import sine_reference
+    from srm.control.closed_loop import TwinPlant, make_controller, run_closed_loop
+    from srm.control.references import sine_reference
 
     twin = Twin(params, seed=0)
     rate = params.sensor.rate
@@ -129,11 +128,15 @@ def bench_realtime_open_loop(params: SRMParams, *, seconds: float) -> float:
 def bench_controller(params: SRMParams, *, repeats: int) -> dict[str, float]:
     """One multi-modal control step: baseline law, both numpy LSTMs stepping, mode lookup."""
     import torch
-
-    from control.closed_loop import make_controller, time_controller_step
-    from control.estimators import LearnedEstimator
-    from control.references import combined_reference
-    from learn.estimator import EstimatorConfig, LSTMEstimator, Normalisation, StreamingEstimator
+    from srm.control.closed_loop import make_controller, time_controller_step
+    from srm.control.estimators import LearnedEstimator
+    from srm.control.references import combined_reference
+    from srm.learn.estimator import (
+        EstimatorConfig,
+        LSTMEstimator,
+        Normalisation,
+        StreamingEstimator,
+    )
 
     torch.manual_seed(0)
     config = EstimatorConfig()
@@ -162,7 +165,7 @@ def bench_controller(params: SRMParams, *, repeats: int) -> dict[str, float]:
 
 def bench_batch(params: SRMParams, *, nsim: int, samples: int, repeats: int) -> dict[str, float]:
     """BatchTwin on all cores against a Python loop over single twins, same total work."""
-    from twin.batch import BatchTwin
+    from srm.twin.batch import BatchTwin
 
     rng = np.random.default_rng(2)
     commands = rng.uniform(-2, 2, (samples, nsim))
@@ -199,8 +202,7 @@ def bench_links(params: SRMParams, *, samples: int, repeats: int) -> dict[str, A
 def bench_lstm(*, steps: int, repeats: int) -> dict[str, float]:
     """One streaming estimator step (numpy) against torch's nn.LSTMCell step, same weights."""
     import torch
-
-    from learn.estimator import (
+    from srm.learn.estimator import (
         EstimatorConfig,
         LSTMEstimator,
         Normalisation,
@@ -237,8 +239,8 @@ def bench_lstm(*, steps: int, repeats: int) -> dict[str, float]:
 
 def bench_training(*, epochs: int) -> dict[str, float]:
     """Seconds per training epoch (Table I network, the default batches), projected to 5000."""
-    from learn.estimator import EstimatorConfig, Normalisation
-    from learn.train import TrainConfig, train_estimator
+    from srm.learn.estimator import EstimatorConfig, Normalisation
+    from srm.learn.train import TrainConfig, train_estimator
 
     rng = np.random.default_rng(4)
     features = rng.standard_normal((4, 3000, 2)).astype(np.float32)
@@ -261,7 +263,7 @@ def bench_reproduce_full(out: Path) -> dict[str, float]:
     with tempfile.TemporaryDirectory(dir=out) as tmp:
         t0 = time.perf_counter()
         subprocess.run(
-            [sys.executable, "-m", "experiments.cli", "reproduce", "--out", tmp], check=True
+            [sys.executable, "-m", "srm.experiments.cli", "reproduce", "--out", tmp], check=True
         )
         return {"reproduce_default_wall_s": time.perf_counter() - t0}
 

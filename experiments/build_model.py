@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from twin.mjcf import write_model
-from twin.params import load_params
+from srm.twin.mjcf import write_model
+from srm.twin.params import load_params
 
 
 def configure(parser: argparse.ArgumentParser) -> None:

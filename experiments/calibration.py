@@ -22,7 +22,7 @@
 #
 # 1. load the loop (a CSV table, or the `"loop"` entry of an `identification.json`);
 # 2. replay the same quasi-static staircase on the twin for candidate parameter sets, many at a
-#    time in one `twin.batch.BatchTwin`;
+#    time in one `srm.twin.batch.BatchTwin`;
 # 3. bounded least squares (`scipy.optimize.least_squares`) of both branches' misfit, starting
 #    from `models/srm.toml`;
 # 4. write `calibrated.toml` (the format of `models/srm.toml`, loadable by every `srm` command
@@ -54,8 +54,7 @@ from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
-
-from control.calibration import (
+from srm.control.calibration import (
     BRANCHES,
     FIT_PARAMETERS,
     INPUT_UNITS,
@@ -68,9 +67,9 @@ from control.calibration import (
     static_map_invariants,
     write_calibration,
 )
-from experiments.io import atomic_write, atomic_write_json
-from twin.mjcf import build_model
-from twin.params import DEFAULT_PARAMS_PATH, MODELS_DIR, load_params
+from srm.twin.atomic import atomic_write, atomic_write_json
+from srm.twin.mjcf import build_model
+from srm.twin.params import DEFAULT_PARAMS_PATH, MODELS_DIR, load_params
 
 SAMPLE = MODELS_DIR / "data" / "static_map_sample.csv"
 DATA = Path(os.environ.get("SRM_CALIBRATION_DATA", SAMPLE))  # the measured loop (.csv or .json)

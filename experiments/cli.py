@@ -40,7 +40,7 @@ def add_common(parser: argparse.ArgumentParser, *, out_default: str | None = Non
 
 
 def _module(name: str):
-    return importlib.import_module(f"experiments.{COMMANDS[name][0]}")
+    return importlib.import_module(f"srm.experiments.{COMMANDS[name][0]}")
 
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:

@@ -10,11 +10,10 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
-
-from control.classifier import MODE_NAMES, W_L, stft_dominant_frequency
-from control.closed_loop import ClosedLoopResult
-from control.references import Reference
-from experiments.io import atomic_write
+from srm.control.classifier import MODE_NAMES, W_L, stft_dominant_frequency
+from srm.control.closed_loop import ClosedLoopResult
+from srm.control.references import Reference
+from srm.twin.atomic import atomic_write
 
 COLORS = {
     "baseline": "tab:gray",
@@ -92,7 +91,7 @@ def fig7_z_estimates(
     """z_true against each hat z on the test trajectory: what the paper could not measure.
 
     Each scheme's run has its own trajectory and so its own true z: one panel per run, its hat z
-    against its own true z, and (given ``centre``, ``learn.dataset.BranchCentre``) against
+    against its own true z, and (given ``centre``, ``srm.learn.dataset.BranchCentre``) against
     z_true_rel = z_true - z_c(x1), the part an estimator trained on eq. 5 can recover.
     """
     fig, axes = plt.subplots(len(runs), 1, figsize=(10, 2.6 * len(runs)), sharex=True)

@@ -1,7 +1,7 @@
 """``srm identify``: paper II.C on the twin as a black box -> DIR/identification.json and Fig. 2.
 
-The identification sees only commands and the sensor's x1 (``control.identification``). The
-twin's own 1-DoF quantities (``twin.reduction``) are sampled afterwards into the ``truth`` entry,
+The identification sees only commands and the sensor's x1 (``srm.control.identification``). The
+twin's own 1-DoF quantities (``Reduction``) are sampled afterwards into the ``truth`` entry,
 beside the estimates, so a reader sees the identification error; they never feed the estimates.
 """
 
@@ -14,8 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from control.identification import (
+from srm.control.identification import (
     DecayConfig,
     Identification,
     SweepConfig,
@@ -23,11 +22,11 @@ from control.identification import (
     identify,
     static_sweep,
 )
-from control.plant_model import PlantModel
-from experiments.cli import add_common
-from experiments.io import atomic_write, atomic_write_json
-from learn.dataset import BranchCentre
-from twin.params import SRMParams, load_params
+from srm.control.plant_model import PlantModel
+from srm.experiments.cli import add_common
+from srm.learn.dataset import BranchCentre
+from srm.twin.atomic import atomic_write, atomic_write_json
+from srm.twin.params import SRMParams, load_params
 
 JSON_NAME = "identification.json"
 FIG_NAME = "fig2_hysteresis_loop.png"
@@ -83,7 +82,7 @@ def branch_centre_from_log(loop: SweepResult, log: np.ndarray, sweep: SweepConfi
 def true_branch_centre(params: SRMParams, *, seed: int, sweep: SweepConfig) -> BranchCentre:
     """``BranchCentre`` of the loop that ``identify(params, seed=seed, sweep=sweep)`` measures,
     by replaying its staircase on the same twin (deterministic, so the same path)."""
-    from twin.twin import Twin  # evaluation only
+    from srm.twin.twin import Twin  # evaluation only
 
     rec = _TruthRecorder(Twin(params=params, seed=seed))
     loop = static_sweep(rec, sample_rate=params.sensor.rate, config=sweep)
@@ -119,7 +118,7 @@ def _truth(
 ) -> dict[str, Any]:
     """The twin's own D, R(x1), M(x1) over the identified range and the exact branch centre of
     the identified loop, with the estimates beside them."""
-    from twin.twin import Twin  # evaluation only, after the identification is complete
+    from srm.twin.twin import Twin  # evaluation only, after the identification is complete
 
     red = Twin(params=params, seed=seed).reduction
     lo, hi = idn.restorative.x1_range
@@ -209,7 +208,7 @@ def run_identification(
     recorders: list[_TruthRecorder] = []
 
     def recording_twin(p: SRMParams, s: int) -> _TruthRecorder:
-        from twin.twin import Twin
+        from srm.twin.twin import Twin
 
         recorders.append(_TruthRecorder(Twin(params=p, seed=s)))
         return recorders[-1]

@@ -20,22 +20,21 @@ from typing import Any
 
 import mujoco
 import numpy as np
-
-from control.baseline import BaselineGains
-from control.classifier import MODE_NAMES, WINDOW, stft_dominant_frequency
-from control.closed_loop import (
+from srm.control.baseline import BaselineGains
+from srm.control.classifier import MODE_NAMES, WINDOW, stft_dominant_frequency
+from srm.control.closed_loop import (
     SCHEMES,
     ClosedLoopResult,
     TwinPlant,
     make_controller,
     run_closed_loop,
 )
-from control.estimators import Estimator
-from control.plant_model import PlantModel
-from control.references import CombinedConfig, Reference, combined_reference
-from experiments.cli import add_common
-from experiments.recording import write_recording
-from twin.params import SRMParams, load_params
+from srm.control.estimators import Estimator
+from srm.control.plant_model import PlantModel
+from srm.control.references import CombinedConfig, Reference, combined_reference
+from srm.experiments.cli import add_common
+from srm.experiments.recording import write_recording
+from srm.twin.params import SRMParams, load_params
 
 RRD_NAME = "recording.rrd"
 IDENTIFICATION_NAME = "identification.json"  # written by ``srm identify`` (experiments.identify)
@@ -184,7 +183,7 @@ def plant_model(out_dir: Path, params: SRMParams, *, quick: bool, seed: int) -> 
             print(f"reusing the plant model of {path}")
             return PlantModel.from_dict(data["plant"])
         print(f"{path} was identified from other parameters; identifying again")
-    from experiments.identify import run_identification
+    from srm.experiments.identify import run_identification
 
     model = run_identification(params, out_dir, quick=quick, seed=seed, progress=False)
     print(f"wrote {path}")
@@ -193,7 +192,7 @@ def plant_model(out_dir: Path, params: SRMParams, *, quick: bool, seed: int) -> 
 
 def estimators_for(out_dir: Path, scheme: str, *, params_digest: str) -> dict[str, Estimator]:
     """The LSTM estimators a scheme needs, from DIR/estimators/<name>.pt (``srm train``)."""
-    from experiments.track import load_estimators
+    from srm.experiments.track import load_estimators
 
     needed = {"baseline": (), "multi_modal": ("low_omega", "high_omega")}.get(scheme, (scheme,))
     return load_estimators(out_dir, params_digest=params_digest, bands=needed)
@@ -219,7 +218,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from twin.twin import Twin
+    from srm.twin.twin import Twin
 
     params = load_params(args.params)
     out_dir = Path(args.out)

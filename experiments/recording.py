@@ -44,9 +44,8 @@ import mujoco
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
-
-from experiments.io import atomic_write
-from twin import names
+from srm.twin import names
+from srm.twin.atomic import atomic_write
 
 APPLICATION_ID = "srm_twin"
 TIMELINE_SAMPLE = "sample"  # sequence: control sample index k

@@ -14,9 +14,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-from experiments.cli import add_common
-from experiments.io import atomic_write_json
-from twin.params import SRMParams, load_params
+from srm.experiments.cli import add_common
+from srm.twin.atomic import atomic_write_json
+from srm.twin.params import SRMParams, load_params
 
 MANIFEST = "manifest.json"
 STAGE_OUTPUTS = {
@@ -54,9 +54,9 @@ def run_reproduce(
     seed: int,
     force: bool = False,
 ) -> dict[str, Any]:
-    from experiments.identify import run_identification
-    from experiments.track import run_tracking
-    from experiments.train import run_training
+    from srm.experiments.identify import run_identification
+    from srm.experiments.track import run_tracking
+    from srm.experiments.train import run_training
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -15,18 +15,17 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from control.baseline import BaselineGains
-from control.closed_loop import ClosedLoopResult, TwinPlant, make_controller, run_closed_loop
-from control.estimators import Estimator, LearnedEstimator
-from control.plant_model import PlantModel
-from control.references import CombinedConfig, Reference, combined_reference
-from experiments.cli import add_common
-from experiments.identify import load_identification
-from experiments.io import atomic_write_json, atomic_write_text
-from learn.dataset import nrmse
-from twin.params import SRMParams, load_params
-from twin.twin import Twin
+from srm.control.baseline import BaselineGains
+from srm.control.closed_loop import ClosedLoopResult, TwinPlant, make_controller, run_closed_loop
+from srm.control.estimators import Estimator, LearnedEstimator
+from srm.control.plant_model import PlantModel
+from srm.control.references import CombinedConfig, Reference, combined_reference
+from srm.experiments.cli import add_common
+from srm.experiments.identify import load_identification
+from srm.learn.dataset import nrmse
+from srm.twin.atomic import atomic_write_json, atomic_write_text
+from srm.twin.params import SRMParams, load_params
+from srm.twin.twin import Twin
 
 # The paper's Tables II and III (RMSE of x1 - r1, rad) and its headline reductions.
 PAPER = {
@@ -79,7 +78,7 @@ def load_estimators(
     out_dir: Path, *, params_digest: str, bands: tuple[str, ...] = ("low_omega", "high_omega")
 ) -> dict[str, Estimator]:
     """The trained estimators of DIR, refused if they were trained on other parameters."""
-    from learn.estimator import StreamingEstimator, load_checkpoint
+    from srm.learn.estimator import StreamingEstimator, load_checkpoint
 
     est_dir = Path(out_dir) / "estimators"
     out = {}
@@ -236,9 +235,8 @@ def run_tracking(
 
     The plant model, and the branch centre that z_true_rel is measured against, come from
     DIR/identification.json (refused when made with other parameters)."""
+    from srm.experiments import figures
     from tqdm import tqdm
-
-    from experiments import figures
 
     t0 = time.perf_counter()
     out_dir = Path(out_dir)
@@ -249,7 +247,7 @@ def run_tracking(
     cfg = TrackConfig(control_rate=rate, quick=quick, seed=seed)
     reference = cfg.reference()
     estimators = load_estimators(out_dir, params_digest=params.digest())
-    from experiments.record import RecordingPlant, record_run
+    from srm.experiments.record import RecordingPlant, record_run
 
     runs: dict[str, dict[str, ClosedLoopResult]] = {}
     recorded = None

@@ -5,7 +5,7 @@ Writes into DIR: ``data/<band>.npz|.json`` (the data sets), ``estimators/<band>.
 validation NRMSE against z*, z_true and z_true_rel on held-out runs of both bands, epochs, wall
 time; per band: NRMSE(z*, z_true) and the reconstruction's other figures). NRMSE = RMSE /
 std(reference), so the best constant predictor scores 1. z_true_rel is z_true less the part the
-static identification puts into hat R (``learn.dataset.BranchCentre``, from the identification's
+static identification puts into hat R (``srm.learn.dataset.BranchCentre``, from the identification's
 truth), the hysteresis that eq. 5 and the estimators can recover. Without ``--plant``,
 ``srm identify`` runs first.
 """
@@ -22,11 +22,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from experiments.cli import add_common
-from experiments.identify import load_identification, run_identification
-from experiments.io import atomic_write_json
-from learn.dataset import (
+from srm.experiments.cli import add_common
+from srm.experiments.identify import load_identification, run_identification
+from srm.learn.dataset import (
     BANDS,
     Dataset,
     generate_dataset,
@@ -34,9 +32,10 @@ from learn.dataset import (
     reconstruct_hysteresis,
     save_dataset,
 )
-from learn.estimator import EstimatorConfig, Normalisation, save_checkpoint
-from learn.train import TrainConfig, evaluate, plot_loss, train_estimator
-from twin.params import SRMParams, load_params
+from srm.learn.estimator import EstimatorConfig, Normalisation, save_checkpoint
+from srm.learn.train import TrainConfig, evaluate, plot_loss, train_estimator
+from srm.twin.atomic import atomic_write_json
+from srm.twin.params import SRMParams, load_params
 
 
 @dataclass(frozen=True)
@@ -132,8 +131,7 @@ def run_training(
     cores and no GPU.
     """
     import torch
-
-    from learn.estimator import LSTMEstimator
+    from srm.learn.estimator import LSTMEstimator
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -218,11 +216,11 @@ def run_training(
             ),
             "z_true_rel": (
                 "z_true - z_c(x1): the true hysteresis moment less its branch-centred part, "
-                "which the static identification puts into hat R (learn.dataset.BranchCentre)"
+                "which the static identification puts into hat R (srm.learn.dataset.BranchCentre)"
             ),
             "eq5_form": (
                 f"{EQ5_FORM}, window {EQ5_WINDOW} samples: every term of eq. 5 through the "
-                "derivative's moving-average window (learn.dataset.reconstruct_hysteresis); "
+                "derivative's moving-average window (srm.learn.dataset.reconstruct_hysteresis); "
                 "paper_form_*: eq. 5 as printed with the paper's 10-sample window"
             ),
             "validation": f"held-out runs, whole runs from a zero LSTM state, less {prof.warmup}",

@@ -42,9 +42,8 @@ from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
-
-from experiments.io import atomic_write, atomic_write_json
-from learn.excitation import sine_excitation, step_excitation
+from srm.learn.excitation import sine_excitation, step_excitation
+from srm.twin.atomic import atomic_write, atomic_write_json
 
 FORMAT = "srm-lstm-dataset/1"
 BANDS = {"low_omega": "step", "high_omega": "sine"}  # band -> excitation (paper IV.B)
@@ -56,7 +55,7 @@ MA_WINDOW = 10  # samples; paper III.B: moving-average window of the filtered di
 
 
 class Plant(Protocol):
-    """What eq. 5 needs: hat M, hat C, hat D, hat R (``control.plant_model.PlantModel``)."""
+    """What eq. 5 needs: hat M, hat C, hat D, hat R (``srm.control.plant_model.PlantModel``)."""
 
     def M(self, x1: np.ndarray) -> np.ndarray: ...
     def C(self, x1: np.ndarray, x2: np.ndarray) -> np.ndarray: ...
@@ -182,7 +181,7 @@ def simulate_run(
     """One open-loop run of a fresh ``Twin(params, seed=twin_seed)``: arrays of shape (n_samples,)
     for command (bar), tau = gamma A (N m), x1 (rad), x2 (rad/s) and the truths x1_true (rad),
     z_true and tau_true (N m, the regulators' actual moment)."""
-    from twin.twin import Twin
+    from srm.twin.twin import Twin
 
     twin = Twin(params, seed=twin_seed)
     rate = twin.params.sensor.rate
@@ -216,7 +215,7 @@ class BranchCentre:
     branches at each moment). The hysteretic element's moment has a single-valued part along that
     centre (inside its yield range it is stiff like a spring), and that part lands in hat R: no
     static map can tell it from the rod's elasticity. ``z_c`` is it, measured on the twin's true
-    state during the identification's own staircase (``experiments.identify.true_branch_centre``):
+    state during the identification's own staircase (``true_branch_centre``):
     at each command, the mean of z_true on the two branches against their mean true x1.
     ``z_true - z_c(x1)`` is then the hysteresis that eq. 5 and the estimators can recover.
 
@@ -262,9 +261,9 @@ def simulate_runs_batched(
     progress: bool = False,
 ) -> list[dict[str, np.ndarray]]:
     """The runs of ``simulate_run``, one per (twin seed, excitation seed), stepped together on a
-    ``twin.batch.BatchTwin`` (all cores); run for run the same arrays as ``simulate_run``, bit
+    ``srm.twin.batch.BatchTwin`` (all cores); run for run the same arrays as ``simulate_run``, bit
     for bit (tests/learn/test_dataset.py)."""
-    from twin.batch import BatchTwin
+    from srm.twin.batch import BatchTwin
 
     batch = BatchTwin(params, seeds=[ts for ts, _ in seeds], nthread=nthread)
     rate = params.sensor.rate

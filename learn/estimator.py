@@ -17,9 +17,8 @@ from typing import Any
 
 import numpy as np
 import torch
+from srm.twin.atomic import atomic_write
 from torch import nn
-
-from experiments.io import atomic_write
 
 FEATURES = ("x1", "x2", "tau")  # rad, rad/s, N m (tau: the moment applied over the previous sample)
 CHECKPOINT_FORMAT = "srm-lstm-estimator/1"

@@ -19,10 +19,9 @@ from typing import Any
 
 import numpy as np
 import torch
-
-from experiments.io import atomic_write
-from learn.dataset import nrmse
-from learn.estimator import EstimatorConfig, LSTMEstimator, Normalisation
+from srm.learn.dataset import nrmse
+from srm.learn.estimator import EstimatorConfig, LSTMEstimator, Normalisation
+from srm.twin.atomic import atomic_write
 
 
 @dataclass(frozen=True)

@@ -14,13 +14,12 @@ from collections.abc import Sequence
 import mujoco
 import mujoco.batch
 import numpy as np
-
-from twin import hysteresis, names
-from twin.mjcf import bend_dofs, compile_twin
-from twin.params import SRMParams, load_params
-from twin.pneumatics import GROUP_PROJECTIONS, command_to_pressures
-from twin.sensors import EMSensor, tip_angle_from_axis
-from twin.twin import SimulationDiverged
+from srm.twin import hysteresis, names
+from srm.twin.mjcf import bend_dofs, compile_twin
+from srm.twin.params import SRMParams, load_params
+from srm.twin.pneumatics import GROUP_PROJECTIONS, command_to_pressures
+from srm.twin.sensors import EMSensor, tip_angle_from_axis
+from srm.twin.twin import SimulationDiverged
 
 
 class BatchTwin:

@@ -1,8 +1,8 @@
 """dm_control integration: the twin as a ``mujoco.Physics``, a tip-tracking ``Task``, ``load``.
 
-``Physics`` is built from the twin's MJCF (``twin.mjcf.build_xml``) and runs the plugin-style
+``Physics`` is built from the twin's MJCF (``srm.twin.mjcf.build_xml``) and runs the plugin-style
 hysteretic element in the loop: every physics step is the element's ``advance`` and ``compute``,
-then ``mujoco.mj_step``, exactly as ``twin.twin.Twin.physics_step`` does, so the two give the same
+then ``mujoco.mj_step``, exactly as ``Twin.physics_step`` does, so the two give the same
 trajectory bit for bit. The element's memory is part of ``Physics.get_state()``.
 
 ``TipTracking`` is the paper's control task (section IV): the tip angle x1 tracks a time-varying
@@ -29,13 +29,12 @@ from dm_control.rl import control as rl_control
 from dm_control.suite import base
 from dm_control.utils import rewards
 from dm_env import specs
-
-from twin import hysteresis, names, plugin
-from twin.mjcf import bend_dofs, build_xml
-from twin.params import SRMParams, load_params
-from twin.pneumatics import GROUP_PROJECTIONS, command_to_pressures
-from twin.reduction import Reduction
-from twin.sensors import EMSensor, tip_angle_from_axis
+from srm.twin import hysteresis, names, plugin
+from srm.twin.mjcf import bend_dofs, build_xml
+from srm.twin.params import SRMParams, load_params
+from srm.twin.pneumatics import GROUP_PROJECTIONS, command_to_pressures
+from srm.twin.reduction import Reduction
+from srm.twin.sensors import EMSensor, tip_angle_from_axis
 
 DEFAULT_TIME_LIMIT = 30.0  # s, one episode
 REFERENCE_KINDS = ("steps", "sine")
@@ -49,7 +48,7 @@ class Physics(dm_mujoco.Physics):
 
     @classmethod
     def from_params(cls, params: SRMParams | None = None) -> Physics:
-        """Build from the twin's MJCF (``twin.mjcf.build_xml``); params None -> models/srm.toml.
+        """Build from the twin's MJCF (``srm.twin.mjcf.build_xml``); params None -> models/srm.toml.
 
         The environment steps the readable Python element (the plugin declaration is stripped
         from the XML and read back from the model); a model that carries the native plugin

@@ -3,7 +3,7 @@
 The element is shaped like a MuJoCo engine plugin with the passive-force capability. Each type
 declares its parameters per joint (``param_names``) and its state size per joint (``nstate``),
 is configured from the MJCF itself (the ``srm.hysteresis`` plugin instance's config, so the XML
-alone describes the twin; the native C plugin of ``twin.plugin`` and this readable Python
+alone describes the twin; the native C plugin of ``srm.twin.plugin`` and this readable Python
 reference read the same declaration), and implements
 
 - ``reset(qpos)``: the initial state, virgin (no hysteretic memory), at the current joint angles;
@@ -25,8 +25,7 @@ from typing import ClassVar
 
 import mujoco
 import numpy as np
-
-from twin.params import SRMParams
+from srm.twin.params import SRMParams
 
 _REGISTRY: dict[str, type[HysteresisElement]] = {}
 
@@ -223,7 +222,7 @@ def make_element(type_name: str, params: np.ndarray) -> HysteresisElement:
 
 
 def from_declaration(declaration, model: mujoco.MjModel) -> tuple[HysteresisElement, np.ndarray]:
-    """The element of a declaration ``(type_name, joint_names, rows)`` (``twin.plugin``) and the
+    """The element of a declaration ``(type_name, joint_names, rows)`` (``srm.twin.plugin``) and the
     dof address of each of its joints in ``model``, in declaration order."""
     type_name, joint_names, rows = declaration
     dofs = np.array([model.jnt_dofadr[model.joint(n).id] for n in joint_names], dtype=int)

@@ -17,9 +17,9 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
-
-from twin import hysteresis, names, plugin
-from twin.params import MODELS_DIR, SRMParams, load_params
+from srm.twin import hysteresis, names, plugin
+from srm.twin.atomic import atomic_write_text
+from srm.twin.params import MODELS_DIR, SRMParams, load_params
 
 DEFAULT_XML_PATH = MODELS_DIR / "srm.xml"
 _SILICONE_RGBA = (0.55, 0.78, 0.62, 1.0)
@@ -232,8 +232,6 @@ SCENE_XML = """<mujoco model="srm scene">
 
 def write_model(params: SRMParams, out_dir: Path | None = None) -> Path:
     """Write srm.xml (and scene.xml) into out_dir (default models/), atomically."""
-    from experiments.io import atomic_write_text
-
     out_dir = Path(out_dir) if out_dir is not None else MODELS_DIR
     path = atomic_write_text(out_dir / "srm.xml", build_xml(params))
     atomic_write_text(out_dir / "scene.xml", SCENE_XML)

@@ -1,6 +1,6 @@
 """The native hysteresis plugin ``srm.hysteresis``: load it, declare it in a model, read it back.
 
-The plugin (``twin/native/srm_hysteresis.c``) is the C twin of ``twin.hysteresis``: same element
+The plugin (``twin/native/srm_hysteresis.c``) is the C twin of ``srm.twin.hysteresis``: same element
 types, same per-joint parameter rows, same state layout, same per-step order, so a model that
 declares it is hysteretic in every MuJoCo tool (``mujoco.rollout``, ``mujoco.batch``, the viewer)
 and agrees with the Python element to rounding.
@@ -18,7 +18,7 @@ In MJCF the element is one explicit plugin instance, attached to a body as its p
     </extension>
     <worldbody> ... <body name="link_1"> <plugin instance="srm_hysteresis"/> ...
 
-``params`` holds the parameter rows of ``twin.hysteresis.joint_params``, one per joint, row-major.
+``params`` holds the parameter rows of ``hysteresis.joint_params``, one per joint, row-major.
 The state (``mjData.plugin_state``) is the Python element's ``(njoint, nstate)`` array, joint-major.
 After ``mj_step`` it is the state advanced to the new joint angles (the Python element holds it at
 the step's starting angles until its next ``advance``; the two agree after that ``advance``).
@@ -45,9 +45,8 @@ from xml.sax.saxutils import quoteattr
 
 import mujoco
 import numpy as np
-
-from twin.hysteresis import make_element
-from twin.native import build as native_build
+from srm.twin.hysteresis import make_element
+from srm.twin.native import build as native_build
 
 PLUGIN_NAME = "srm.hysteresis"
 INSTANCE_NAME = "srm_hysteresis"
@@ -266,7 +265,7 @@ def read_declaration(source: mujoco.MjModel | mujoco.MjSpec | str) -> Declaratio
     """The element declared in a compiled model, a spec or MJCF text; None where there is none.
 
     Returns ``(type_name, joint_names, rows)``: the inputs of ``declare_plugin`` and of
-    ``twin.hysteresis.make_element(type_name, rows)``. Reading XML text needs no plugin.
+    ``srm.twin.hysteresis.make_element(type_name, rows)``. Reading XML text needs no plugin.
     """
     if isinstance(source, mujoco.MjModel):
         i = _model_instance(source)
@@ -509,8 +508,8 @@ def measure_overhead(
 
 # --- command line -----------------------------------------------------------------------------
 def main(argv: list[str] | None = None) -> int:
-    """``python -m twin.plugin build`` prints the library; ``view FILE`` opens the viewer on it."""
-    parser = argparse.ArgumentParser(prog="python -m twin.plugin", description=main.__doc__)
+    """``python -m srm.twin.plugin build``: print the library; ``view FILE``: open the viewer."""
+    parser = argparse.ArgumentParser(prog="python -m srm.twin.plugin", description=main.__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     sub.add_parser("build", help="build and load the plugin, print the library path")
     view = sub.add_parser("view", help="open the MuJoCo viewer on an MJCF that uses the plugin")

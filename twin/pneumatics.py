@@ -5,8 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-
-from twin.names import GROUP_ANGLES_DEG
+from srm.twin.names import GROUP_ANGLES_DEG
 
 GROUP_PROJECTIONS = np.round(np.cos(np.radians(GROUP_ANGLES_DEG)), 12)  # on the bending plane
 

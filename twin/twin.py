@@ -13,13 +13,12 @@ from typing import Any
 
 import mujoco
 import numpy as np
-
-from twin import hysteresis, names, plugin
-from twin.mjcf import bend_dofs, compile_twin
-from twin.params import SRMParams, load_params
-from twin.pneumatics import GROUP_PROJECTIONS, command_to_pressures
-from twin.reduction import Reduction
-from twin.sensors import EMSensor, Measurement, tip_angle_from_axis
+from srm.twin import hysteresis, names, plugin
+from srm.twin.mjcf import bend_dofs, compile_twin
+from srm.twin.params import SRMParams, load_params
+from srm.twin.pneumatics import GROUP_PROJECTIONS, command_to_pressures
+from srm.twin.reduction import Reduction
+from srm.twin.sensors import EMSensor, Measurement, tip_angle_from_axis
 
 _STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
 

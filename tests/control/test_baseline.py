@@ -8,8 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from control.baseline import (
+from srm.control.baseline import (
     BaselineController,
     BaselineGains,
     ModelTables,
@@ -18,16 +17,16 @@ from control.baseline import (
     lyapunov_P,
     project,
 )
-from control.closed_loop import (
+from srm.control.closed_loop import (
     BoucWen,
     OneDofPlant,
     TrackingController,
     oracle_for,
     run_closed_loop,
 )
-from control.estimators import ZeroEstimator
-from control.plant_model import PlantModel, RestorativeMap, RodInertia
-from control.references import sine_reference
+from srm.control.estimators import ZeroEstimator
+from srm.control.plant_model import PlantModel, RestorativeMap, RodInertia
+from srm.control.references import sine_reference
 
 # A 60 mm silicone rod like models/srm.toml: mu = 0.172 kg/m, E I / L = 0.0129 N m/rad.
 MU, LENGTH, K = 0.1716, 0.06, 0.0129

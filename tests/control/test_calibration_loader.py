@@ -7,8 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from control.calibration import (
+from srm.control.calibration import (
     Branch,
     StaticMap,
     StaticMapError,

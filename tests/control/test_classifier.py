@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from control.classifier import (
+from srm.control.classifier import (
     HIGH_OMEGA,
     LOW_OMEGA,
     W_L,
@@ -14,7 +13,7 @@ from control.classifier import (
     stft_dominant_frequency,
     switch_delay,
 )
-from control.references import combined_reference, sine_reference, step_reference
+from srm.control.references import combined_reference, sine_reference, step_reference
 
 RATE = 25.0
 

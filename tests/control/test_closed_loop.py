@@ -7,9 +7,8 @@ import math
 import numpy as np
 import pytest
 import torch
-
-from control.baseline import BaselineController, BaselineGains
-from control.closed_loop import (
+from srm.control.baseline import BaselineController, BaselineGains
+from srm.control.closed_loop import (
     SCHEMES,
     BoucWen,
     OneDofPlant,
@@ -21,13 +20,13 @@ from control.closed_loop import (
     run_closed_loop,
     setpoint_stability_on_twin,
 )
-from control.estimators import LearnedEstimator, ZeroEstimator
-from control.identification import nominal_inertia
-from control.plant_model import PlantModel, RestorativeMap, RodInertia
-from control.references import concatenate, sine_reference, step_reference
-from learn.estimator import EstimatorConfig, LSTMEstimator, Normalisation, StreamingEstimator
-from twin.params import load_params
-from twin.twin import Twin
+from srm.control.estimators import LearnedEstimator, ZeroEstimator
+from srm.control.identification import nominal_inertia
+from srm.control.plant_model import PlantModel, RestorativeMap, RodInertia
+from srm.control.references import concatenate, sine_reference, step_reference
+from srm.learn.estimator import EstimatorConfig, LSTMEstimator, Normalisation, StreamingEstimator
+from srm.twin.params import load_params
+from srm.twin.twin import Twin
 
 P = load_params()  # models/srm.toml
 K = P.bending_stiffness / P.geometry.length  # N m/rad, E I / L of its rod

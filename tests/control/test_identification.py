@@ -8,8 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from control.identification import (
+from srm.control.identification import (
     DecayConfig,
     IdentificationError,
     SettleCriterion,
@@ -30,8 +29,8 @@ from control.identification import (
     record_free_decay,
     restorative_slope,
 )
-from control.plant_model import PlantModel, RestorativeMap, RodInertia
-from twin.params import load_params
+from srm.control.plant_model import PlantModel, RestorativeMap, RodInertia
+from srm.twin.params import load_params
 
 QUICK = SweepConfig(step=0.05)  # 50 mbar: the --quick staircase
 
@@ -161,7 +160,7 @@ class Oscillator:
         self.reset()
 
     def reset(self):
-        from twin.sensors import Measurement
+        from srm.twin.sensors import Measurement
 
         self.rng = np.random.default_rng(self.seed)
         self.s = np.array([0.1, 0.0])  # starts away from rest: it rings first, as the twin sags
@@ -169,7 +168,7 @@ class Oscillator:
         return Measurement(0.0, -0.2 + self.s[0], 0.0)
 
     def step(self, command):
-        from twin.sensors import Measurement
+        from srm.twin.sensors import Measurement
 
         self.s = self.ad @ self.s + self.bd * command
         self.k += 1
@@ -332,7 +331,7 @@ def params():
 
 @pytest.fixture(scope="module")
 def no_hysteresis(params):
-    from twin.twin import Twin
+    from srm.twin.twin import Twin
 
     p = params.replace(hysteresis={"type": "none"})
     return identify(p, seed=0, sweep=QUICK), Twin(p).reduction
@@ -340,7 +339,7 @@ def no_hysteresis(params):
 
 @pytest.fixture(scope="module")
 def with_hysteresis(params):
-    from twin.twin import Twin
+    from srm.twin.twin import Twin
 
     return identify(params, seed=0, sweep=QUICK), Twin(params).reduction
 
@@ -397,7 +396,7 @@ def test_hat_r_holds_the_branch_centred_part_of_the_hysteresis(params, with_hyst
     """hat R - R is, up to the gravity-bent shape's departure from the CC arc, the hysteretic
     moment's branch-centred part z_c, read from the truth along the same staircase; and the
     log lines up with the identified loop (the replay is the same path)."""
-    from experiments.identify import true_branch_centre
+    from srm.experiments.identify import true_branch_centre
 
     idn, red = with_hysteresis
     centre = true_branch_centre(params, seed=0, sweep=QUICK)
@@ -423,7 +422,7 @@ def test_nominal_inertia_is_the_uniform_rod(params):
 
 
 def test_srm_identify_quick_writes_json_and_figure(tmp_path):
-    from experiments.cli import main
+    from srm.experiments.cli import main
 
     assert main(["identify", "--out", str(tmp_path), "--quick", "--no-progress"]) == 0
     data = json.loads((tmp_path / "identification.json").read_text())
@@ -444,7 +443,7 @@ def _result_files(path: Path) -> list[str]:
 
 
 def test_a_sweep_that_never_settles_writes_nothing(tmp_path, params):
-    from experiments.identify import run_identification
+    from srm.experiments.identify import run_identification
 
     never = SweepConfig(step=1.0, tolerance=0.0, max_hold=1.0)
     with pytest.raises(SettlingError, match="never settled"):
@@ -453,7 +452,7 @@ def test_a_sweep_that_never_settles_writes_nothing(tmp_path, params):
 
 
 def test_a_decay_record_too_short_writes_nothing(tmp_path, params):
-    from experiments.identify import run_identification
+    from srm.experiments.identify import run_identification
 
     p = params.replace(hysteresis={"type": "none"})
     with pytest.raises(IdentificationError, match="too short"):
@@ -468,7 +467,7 @@ def test_a_decay_record_too_short_writes_nothing(tmp_path, params):
 
 
 def test_srm_identify_reports_a_bad_parameter_file(tmp_path, capsys):
-    from experiments.cli import main
+    from srm.experiments.cli import main
 
     code = main(["identify", "--out", str(tmp_path / "o"), "--params", str(tmp_path / "x.toml")])
     assert code == 2

@@ -5,20 +5,19 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-
-from control.classifier import HIGH_OMEGA, LOW_OMEGA, classify_modes
-from control.closed_loop import (
+from srm.control.classifier import HIGH_OMEGA, LOW_OMEGA, classify_modes
+from srm.control.closed_loop import (
     BoucWen,
     OneDofPlant,
     TrackingController,
     make_controller,
     run_closed_loop,
 )
-from control.estimators import LearnedEstimator, OracleEstimator, ZeroEstimator
-from control.multimodal import MultiModalEstimator
-from control.plant_model import PlantModel, RestorativeMap, RodInertia
-from control.references import combined_reference
-from learn.estimator import (
+from srm.control.estimators import LearnedEstimator, OracleEstimator, ZeroEstimator
+from srm.control.multimodal import MultiModalEstimator
+from srm.control.plant_model import PlantModel, RestorativeMap, RodInertia
+from srm.control.references import combined_reference
+from srm.learn.estimator import (
     EstimatorConfig,
     LSTMEstimator,
     Normalisation,

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from control.references import (
+from srm.control.references import (
     CombinedConfig,
     Reference,
     combined_reference,

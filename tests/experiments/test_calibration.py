@@ -8,8 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from control.calibration import (
+from srm.control.calibration import (
     FIT_PARAMETERS,
     SAMPLE_CSV,
     SAMPLE_PARAMS,
@@ -24,12 +23,12 @@ from control.calibration import (
     make_sample,
     simulate_static_map,
 )
-from twin.params import DEFAULT_PARAMS_PATH, load_params, to_dict
+from srm.twin.params import DEFAULT_PARAMS_PATH, load_params, to_dict
 
 REPO = Path(__file__).resolve().parents[2]
 NOTEBOOK = REPO / "experiments" / "calibration.py"
 FAST = SweepProtocol(ramp_rate=0.5, hold=0.4, average=10)  # a short protocol for unit tests
-STALE = "the shipped sample is stale: regenerate it with `python -m control.calibration`"
+STALE = "the shipped sample is stale: regenerate it with `python -m srm.control.calibration`"
 
 
 def _loop(commands: np.ndarray, kind: str = "command", scale: float = 1.0) -> StaticMap:
@@ -157,8 +156,8 @@ def test_a_moment_beyond_the_regulators_is_refused_before_simulating():
 
 def test_an_identification_record_is_replayed_to_its_sensor_noise(tmp_path):
     """srm identify's loop (jumps, holds until settled) is replayed with its recorded holds."""
-    from control.identification import SweepConfig, static_sweep
-    from twin.twin import Twin
+    from srm.control.identification import SweepConfig, static_sweep
+    from srm.twin.twin import Twin
 
     params = load_params()
     config = SweepConfig(step=0.25)
@@ -211,7 +210,7 @@ def test_notebook_calibrates_the_shipped_sample(tmp_path, monkeypatch):
     calibrated = load_params(out / "calibrated.toml")
     assert calibrated.hysteresis.stiffness_ratio == summary["fitted"]["stiffness_ratio"]
 
-    from experiments.cli import main
+    from srm.experiments.cli import main
 
     assert (
         main(["build-model", "--params", str(out / "calibrated.toml"), "--out", str(tmp_path)]) == 0

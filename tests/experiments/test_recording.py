@@ -10,9 +10,8 @@ import pyarrow as pa
 import pytest
 import rerun as rr
 from rerun.chunk import RrdReader
-
-from experiments.recording import save_recording, write_recording
-from twin.twin import Twin
+from srm.experiments.recording import save_recording, write_recording
+from srm.twin.twin import Twin
 
 N_SAMPLES = 100  # 4 s of twin data at 25 Hz
 F_PEAKS = (0.05, 0.15)  # Hz, the synthetic spectrogram's peak in the first / second half
@@ -255,7 +254,7 @@ def test_bad_input_is_refused_by_name(run, tmp_path, override, message):
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
     """``srm record --quick`` into a fresh DIR (identifies the plant first: about 5 s)."""
-    from experiments.cli import main
+    from srm.experiments.cli import main
 
     out = tmp_path_factory.mktemp("record")
     assert main(["record", "--out", str(out), "--quick", "--seed", "3"]) == 0
@@ -263,7 +262,7 @@ def recorded(tmp_path_factory):
 
 
 def test_srm_record_writes_a_recording_of_the_whole_reference(recorded):
-    from experiments.record import record_reference
+    from srm.experiments.record import record_reference
 
     n = record_reference(quick=True).n
     path = recorded / "recording.rrd"
@@ -278,7 +277,7 @@ def test_srm_record_writes_a_recording_of_the_whole_reference(recorded):
 
 
 def test_srm_record_refuses_a_scheme_without_its_estimators(tmp_path, capsys):
-    from experiments.cli import main
+    from srm.experiments.cli import main
 
     assert main(["record", "--out", str(tmp_path), "--quick", "--scheme", "multi_modal"]) == 2
     assert "estimators/low_omega.pt" in capsys.readouterr().err
@@ -286,11 +285,11 @@ def test_srm_record_refuses_a_scheme_without_its_estimators(tmp_path, capsys):
 
 
 def test_record_run_of_a_multi_modal_loop_shows_the_classifier_switch(recorded, tmp_path):
-    from control.classifier import WINDOW
-    from control.closed_loop import make_controller, run_closed_loop
-    from control.estimators import ZeroEstimator
-    from control.plant_model import PlantModel
-    from experiments.record import RecordingPlant, record_reference, record_run
+    from srm.control.classifier import WINDOW
+    from srm.control.closed_loop import make_controller, run_closed_loop
+    from srm.control.estimators import ZeroEstimator
+    from srm.control.plant_model import PlantModel
+    from srm.experiments.record import RecordingPlant, record_reference, record_run
 
     twin = Twin(seed=3)
     plant = RecordingPlant(twin)

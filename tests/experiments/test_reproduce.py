@@ -6,8 +6,7 @@ import json
 import math
 
 import pytest
-
-from experiments.cli import main
+from srm.experiments.cli import main
 
 FIGURES = (
     "fig2_hysteresis_loop.png",
@@ -66,7 +65,7 @@ def test_reproduce_reuses_stages_whose_inputs_match(quick_run, capsys):
 
 @pytest.mark.slow
 def test_track_refuses_outputs_of_other_parameters(quick_run, tmp_path):
-    from twin.params import dump_toml, load_params
+    from srm.twin.params import dump_toml, load_params
 
     other = tmp_path / "other.toml"
     other.write_text(dump_toml(load_params().replace(material={"youngs_modulus": 6.0e5})))

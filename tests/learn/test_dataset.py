@@ -7,9 +7,8 @@ import json
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
-
-from control.plant_model import PlantModel, RestorativeMap, RodInertia
-from learn.dataset import (
+from srm.control.plant_model import PlantModel, RestorativeMap, RodInertia
+from srm.learn.dataset import (
     BranchCentre,
     Dataset,
     filtered_derivative,
@@ -296,8 +295,8 @@ def test_tau_feature_is_the_applied_moment():
 
 def test_batched_runs_equal_single_twin_runs_bit_for_bit():
     """Data generation steps the runs on one BatchTwin; each run is exactly simulate_run's."""
-    from learn.dataset import run_seeds, simulate_run, simulate_runs_batched
-    from twin.params import load_params
+    from srm.learn.dataset import run_seeds, simulate_run, simulate_runs_batched
+    from srm.twin.params import load_params
 
     params = load_params()
     seeds = run_seeds(3, "low_omega", 2)

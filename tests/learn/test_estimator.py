@@ -5,8 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-
-from learn.estimator import (
+from srm.learn.estimator import (
     EstimatorConfig,
     LSTMEstimator,
     Normalisation,

@@ -7,8 +7,7 @@ import itertools
 import numpy as np
 import pytest
 from scipy import stats
-
-from learn.excitation import sine_excitation, sine_segments, step_excitation
+from srm.learn.excitation import sine_excitation, sine_segments, step_excitation
 
 RATE = 25.0  # Hz, the sensor rate
 

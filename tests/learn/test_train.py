@@ -7,10 +7,9 @@ import json
 import numpy as np
 import pytest
 import torch
-
-from learn.dataset import load_dataset, nrmse
-from learn.estimator import EstimatorConfig, Normalisation, load_checkpoint
-from learn.train import TrainConfig, evaluate, plot_loss, train_estimator
+from srm.learn.dataset import load_dataset, nrmse
+from srm.learn.estimator import EstimatorConfig, Normalisation, load_checkpoint
+from srm.learn.train import TrainConfig, evaluate, plot_loss, train_estimator
 
 RATE = 25.0
 
@@ -106,7 +105,7 @@ def trained(tmp_path_factory):
     """``srm identify`` and ``srm train`` with the default profile and seed (about 2 minutes on
     2 cores): the issue's criteria are about the default estimators, so they are tested on them.
     ``srm reproduce --quick`` covers the quick profile end to end."""
-    from experiments.cli import main
+    from srm.experiments.cli import main
 
     out = tmp_path_factory.mktemp("train")
     assert main(["identify", "--out", str(out), "--seed", "0", "--no-progress"]) == 0
@@ -153,7 +152,7 @@ def test_filtered_eq5_resolves_both_bands(trained):
 def test_each_estimator_beats_a_constant_on_held_out_runs_of_its_band(trained, band):
     """Held-out runs of the estimator's own band: NRMSE against the true hysteresis at least 50%
     below the best constant predictor's 1. The truth is z_true_rel, z_true less the part that
-    the static identification puts into hat R (learn.dataset.BranchCentre)."""
+    the static identification puts into hat R (srm.learn.dataset.BranchCentre)."""
     _, report = trained
     assert report["estimators"][band]["validation"][band]["vs_z_true_rel"] < 0.5
 

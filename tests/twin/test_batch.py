@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from twin.batch import BatchTwin
-from twin.params import load_params
-from twin.twin import Twin
+from srm.twin.batch import BatchTwin
+from srm.twin.params import load_params
+from srm.twin.twin import Twin
 
 
 def test_batch_matches_single_twins_bit_for_bit():
@@ -42,7 +41,7 @@ def test_batch_with_different_parameters_matches_single_twins():
 
 
 def test_a_diverging_simulation_in_a_batch_raises_and_names_it(tmp_path, monkeypatch):
-    from twin.twin import SimulationDiverged
+    from srm.twin.twin import SimulationDiverged
 
     monkeypatch.chdir(tmp_path)  # MuJoCo logs the warning to ./MUJOCO_LOG.TXT
     batch = BatchTwin(seeds=[0, 1, 2], nthread=2)

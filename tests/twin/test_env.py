@@ -9,10 +9,9 @@ import numpy as np
 import pytest
 from absl.testing import absltest
 from dm_env import test_utils
-
-from twin import env as twin_env
-from twin.params import load_params
-from twin.twin import Twin
+from srm.twin import env as twin_env
+from srm.twin.params import load_params
+from srm.twin.twin import Twin
 
 PARAMS = load_params()
 KINDS = twin_env.REFERENCE_KINDS
@@ -277,8 +276,8 @@ def test_bad_configuration_names_the_field():
 
 def test_physics_from_the_committed_xml_runs_the_native_plugin():
     """dm_control's own loader on models/srm.xml: the plugin steps inside mj_step, z is read."""
-    from twin import plugin
-    from twin.mjcf import DEFAULT_XML_PATH
+    from srm.twin import plugin
+    from srm.twin.mjcf import DEFAULT_XML_PATH
 
     if not plugin.load():
         pytest.skip(f"srm.hysteresis plugin not available: {plugin.unavailable_reason()}")

@@ -9,11 +9,10 @@ import mujoco.batch
 import mujoco.rollout
 import numpy as np
 import pytest
-
-from twin import plugin
-from twin.mjcf import DEFAULT_XML_PATH
-from twin.params import load_params
-from twin.twin import Twin
+from srm.twin import plugin
+from srm.twin.mjcf import DEFAULT_XML_PATH
+from srm.twin.params import load_params
+from srm.twin.twin import Twin
 
 
 @pytest.fixture(scope="module", autouse=True)

@@ -6,9 +6,8 @@ import math
 
 import numpy as np
 import pytest
-
-from twin.params import load_params
-from twin.twin import Twin
+from srm.twin.params import load_params
+from srm.twin.twin import Twin
 
 BETA1_L = 1.8751  # first root of the clamped-free Euler-Bernoulli frequency equation
 

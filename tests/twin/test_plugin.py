@@ -19,10 +19,9 @@ import mujoco.batch
 import mujoco.rollout
 import numpy as np
 import pytest
-
-from twin import plugin
-from twin.hysteresis import make_element
-from twin.native import build as native_build
+from srm.twin import plugin
+from srm.twin.hysteresis import make_element
+from srm.twin.native import build as native_build
 
 ROOT = Path(__file__).resolve().parents[2]
 H = 1e-3  # s, timestep
@@ -504,7 +503,7 @@ def test_without_the_plugin_the_xml_still_serves_the_python_element(tmp_path):
             warnings.simplefilter("always")
             # with the project installed, import mujoco already tries the plugin (entry point)
             import mujoco, numpy as np
-            from twin import plugin
+            from srm.twin import plugin
             print("loaded", plugin.load(), plugin.load())
         xml = open({str(tmp_path / "chain.xml")!r}).read()
         print("warnings", len(caught), caught[0].message if caught else "")

@@ -5,11 +5,10 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 import pytest
-
-from twin import plugin
-from twin.mjcf import DEFAULT_XML_PATH, build_xml
-from twin.params import DEFAULT_PARAMS_PATH, ParameterError, load_params
-from twin.twin import Twin, check_warnings
+from srm.twin import plugin
+from srm.twin.mjcf import DEFAULT_XML_PATH, build_xml
+from srm.twin.params import DEFAULT_PARAMS_PATH, ParameterError, load_params
+from srm.twin.twin import Twin, check_warnings
 
 
 def run(twin: Twin, commands) -> np.ndarray:
@@ -92,7 +91,7 @@ def test_bad_parameters_name_the_field_and_range(tmp_path, section, key, value, 
 
     data = tomllib.loads(text)
     data[section][key] = value
-    from twin.params import dump_toml, from_dict
+    from srm.twin.params import dump_toml, from_dict
 
     with pytest.raises(ParameterError, match=match):
         from_dict(data)
@@ -116,7 +115,7 @@ def _dump(data) -> str:
 
 
 def test_params_round_trip_through_toml(tmp_path):
-    from twin.params import dump_toml
+    from srm.twin.params import dump_toml
 
     params = load_params()
     path = tmp_path / "p.toml"
@@ -161,7 +160,7 @@ def test_element_types_share_one_interface():
 
 @pytest.mark.parametrize("native", [True, False])
 def test_divergence_raises_with_time_and_last_good_state(native, tmp_path, monkeypatch):
-    from twin.twin import SimulationDiverged
+    from srm.twin.twin import SimulationDiverged
 
     monkeypatch.chdir(tmp_path)  # MuJoCo logs the warning to ./MUJOCO_LOG.TXT
 

@@ -5,7 +5,7 @@ library, the compiler and its flags), so a changed source or an upgraded mujoco 
 and an unchanged setup reuses it. Builds go to a temporary file that is renamed into place, so
 concurrent processes never load a half-written library.
 
-Command line (used by ``.ci/run``): ``python -m twin.native.build [--force]`` prints the path.
+Command line (used by ``.ci/run``): ``python -m srm.twin.native.build [--force]`` prints the path.
 """
 
 from __future__ import annotations

@@ -1,4 +1,7 @@
-"""Atomic file writes: a result file is either complete or absent, never half written."""
+"""Atomic file writes: a result file is either complete or absent, never half written.
+
+The bottom of the import graph: it imports nothing of the project, and every room may use it.
+"""
 
 from __future__ import annotations
 

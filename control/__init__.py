@@ -1,1 +1,0 @@
-"""Identification, references, the baseline law, the STFT classifier and the multi-modal scheme."""

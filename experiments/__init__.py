@@ -1,1 +1,0 @@
-"""Headless experiment scripts behind the ``srm`` command, and the calibration notebook."""

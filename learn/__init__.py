@@ -1,1 +1,0 @@
-"""Excitation, data sets with eq. 5 reconstruction, and the LSTM hysteresis estimators."""

@@ -1,1 +1,0 @@
-"""The SRM digital twin: MJCF model, hysteretic element, pneumatics, CC reduction, sensors."""
