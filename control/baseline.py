@@ -15,12 +15,13 @@ exact discrete projection onto [-rho1, rho1]: it freezes xi at a bound while k_I
 
 The hot path works on Python floats: hat M and hat C are tabulated once from the model on a uniform
 grid (linear interpolation; for a ``PlantModel`` the grid holds every node of its own M table, so
-the interpolant is the model's) and hat R is evaluated by Horner's rule from eq. 2's coefficients.
+the interpolant is the model's) and hat R is eq. 2 itself (``ModelTables``).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Literal, Protocol
 
@@ -119,16 +120,19 @@ def kappa(s: float, rho2: float, eps: float) -> float:
 
 @dataclass(frozen=True)
 class ModelTables:
-    """hat M(x1), hat C(x1, 1) on a uniform grid, hat D, and hat R by Horner (or tabulated)."""
+    """hat M(x1), hat C(x1, 1) on a uniform grid, hat D, and hat R: eq. 2 or tabulated.
+
+    hat R is the model's ``restorative.at`` (``srm.sysid``'s RestorativeMap: eq. 2 in plain floats)
+    where it has one; a model without eq. 2 (e.g. the twin's true reduction) is tabulated.
+    """
 
     x_min: float  # rad
     inv_h: float  # 1/rad
     m: tuple[float, ...] = field(repr=False)  # kg m^2
     c: tuple[float, ...] = field(repr=False)  # N m s^2/rad^2: C(x1, x2) = c(x1) x2
     d: float  # N m s/rad
-    r_neg: tuple[float, ...] | None  # eq. 2 coefficients (a5, ..., a1, c), Horner order
-    r_pos: tuple[float, ...] | None  # (b5, ..., b1, c)
-    r_table: tuple[float, ...] | None = field(default=None, repr=False)  # N m, R without coeffs
+    r_at: Callable[[float], float] | None = field(default=None, repr=False)  # N m, eq. 2
+    r_table: tuple[float, ...] | None = field(default=None, repr=False)  # N m, R without eq. 2
 
     @classmethod
     def from_model(
@@ -139,18 +143,14 @@ class ModelTables:
         m = np.asarray(model.M(grid), dtype=float).reshape(points)
         c = np.asarray(model.C(grid, np.ones_like(grid)), dtype=float).reshape(points)
         restorative = getattr(model, "restorative", None)
-        coeffs = (
-            (getattr(restorative, "a", None), getattr(restorative, "b", None))
-            if restorative is not None
-            else (None, None)
-        )
-        if coeffs[0] is not None and coeffs[1] is not None:
-            c0 = float(restorative.c)
-            r_neg = (*(float(v) for v in coeffs[0][::-1]), c0)
-            r_pos = (*(float(v) for v in coeffs[1][::-1]), c0)
-            r_table = None
-        else:
-            r_neg = r_pos = None
+        r_at = getattr(restorative, "at", None)
+        if restorative is not None and r_at is None:
+            raise TypeError(
+                f"hat R of {type(model).__name__} has no .at(x1): eq. 2 is evaluated by "
+                "srm.sysid's RestorativeMap"
+            )
+        r_table = None
+        if r_at is None:
             r_table = tuple(np.asarray(model.R(grid), dtype=float).reshape(points).tolist())
         return cls(
             x_min=float(grid[0]),
@@ -158,8 +158,7 @@ class ModelTables:
             m=tuple(m.tolist()),
             c=tuple(c.tolist()),
             d=float(model.D),
-            r_neg=r_neg,
-            r_pos=r_pos,
+            r_at=r_at,
             r_table=r_table,
         )
 
@@ -179,14 +178,11 @@ class ModelTables:
         m, c = self.m, self.c
         mm = m[i] + w * (m[i + 1] - m[i])
         cc = c[i] + w * (c[i + 1] - c[i])
-        if self.r_table is not None:
-            rt = self.r_table
-            r = rt[i] + w * (rt[i + 1] - rt[i])
+        if self.r_at is not None:
+            r = self.r_at(x1)
         else:
-            coef = self.r_neg if x1 <= 0.0 else self.r_pos
-            r = 0.0
-            for v in coef:  # type: ignore[union-attr]
-                r = r * x1 + v
+            rt = self.r_table
+            r = rt[i] + w * (rt[i + 1] - rt[i])  # type: ignore[index]
         return mm, (cc * x2 + self.d) * x2 + r
 
 
@@ -236,25 +232,17 @@ class BaselineController:
         return m, h
 
     def step(
-        self,
-        t: float,
-        x1: float,
-        x2: float,
-        r1: float,
-        r2: float,
-        r3: float,
-        z_hat: float = 0.0,
+        self, x1: float, x2: float, r1: float, r2: float, r3: float, z_hat: float = 0.0
     ) -> float:
-        """Eq. 6a-6b with eta from 7a-7c at sample time t (s); advances xi by one period."""
+        """Eq. 6a-6b with eta from 7a-7c; advances xi by one period."""
         e1 = x1 - r1
         e2 = x2 - r2
         s = self._w1 * e1 + self._w2 * e2
         xi = self.xi
-        k = self._rho2 * s / (abs(s) if abs(s) > self._eps else self._eps)  # 7b
+        k = kappa(s, self._rho2, self._eps)
         a = -self._kp * e1 - self._kd * e2 + r3 - xi - k  # 6a with eta = -xi - kappa (7c)
         m, h = self._terms(x1, x2)
         tau = m * a + h + z_hat  # 6b
-        v = xi + self._dt_ki * s  # 7a, discrete projection
-        self.xi = self._rho1 if v > self._rho1 else (-self._rho1 if v < -self._rho1 else v)
+        self.xi = project(xi, self._dt_ki * s, self._rho1)
         self.s, self.kappa, self.a = s, k, a
         return tau

@@ -103,3 +103,8 @@ class OracleEstimator:
 
     def step(self, x1: float, x2: float, tau: float) -> float:
         return float(self.source())
+
+
+def oracle_for(plant: object) -> OracleEstimator:
+    """TEST ONLY: an oracle hat z reading the plant's true z, ``plant.truth()[1]``, each sample."""
+    return OracleEstimator(lambda: plant.truth()[1])  # type: ignore[attr-defined]

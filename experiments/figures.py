@@ -11,7 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 from srm.control.classifier import MODE_NAMES, W_L, stft_dominant_frequency
-from srm.control.closed_loop import ClosedLoopResult
+from srm.control.loop import ClosedLoopResult
 from srm.control.references import Reference
 from srm.twin.atomic import atomic_write
 

@@ -17,16 +17,14 @@ from srm.control.baseline import (
     lyapunov_P,
     project,
 )
-from srm.control.closed_loop import (
-    BoucWen,
-    OneDofPlant,
-    TrackingController,
-    oracle_for,
-    run_closed_loop,
-)
-from srm.control.estimators import ZeroEstimator
-from srm.control.plant_model import PlantModel, RestorativeMap, RodInertia
+from srm.control.controller import TrackingController
+from srm.control.estimators import ZeroEstimator, oracle_for
+from srm.control.loop import run_closed_loop
+from srm.control.plants import OneDofPlant, bouc_wen
 from srm.control.references import sine_reference
+from srm.sysid.inertia import RodInertia
+from srm.sysid.plant import PlantModel
+from srm.sysid.static_map import RestorativeMap
 
 # A 60 mm silicone rod like models/srm.toml: mu = 0.172 kg/m, E I / L = 0.0129 N m/rad.
 MU, LENGTH, K = 0.1716, 0.06, 0.0129
@@ -82,7 +80,7 @@ def test_projection_keeps_xi_within_rho1(
         MODEL, BaselineGains(k_I=k_i, rho1=rho1), rate=rate, tables=MODEL_TABLES
     )
     for e1 in steps:
-        ctl.step(0.0, e1 * 1e-9, e1, 0.0, 0.0, 0.0)
+        ctl.step(e1 * 1e-9, e1, 0.0, 0.0, 0.0)
         assert abs(ctl.xi) <= rho1
 
 
@@ -146,8 +144,38 @@ def test_fast_tables_match_the_model() -> None:
     fast = BaselineController(model)
     slow = BaselineController(model, exact=True)
     for x1 in rng.uniform(-1, 1, 50):
-        args = (0.0, float(x1), 0.3, 0.2, 0.1, -0.5, 1e-4)
+        args = (float(x1), 0.3, 0.2, 0.1, -0.5, 1e-4)
         assert fast.step(*args) == pytest.approx(slow.step(*args), rel=1e-10)
+
+
+@pytest.mark.parametrize(
+    "gains",
+    [
+        BaselineGains(),
+        BaselineGains(sliding="lyapunov", k_I=10.0),
+        BaselineGains(rho1=0.5, eps=0.3),
+    ],
+)
+def test_step_is_eq_6_7_in_floats_operation_for_operation(gains: BaselineGains) -> None:
+    """step() is bitwise the written-out law: kappa's branch, eq. 6a's order, the clipped xi."""
+    rate = 25.0
+    ctl = BaselineController(MODEL, gains, rate=rate, tables=MODEL_TABLES)
+    w1, w2 = gains.s_weights
+    dt_ki = (1.0 / rate) * float(gains.k_I)
+    rng = np.random.default_rng(1)
+    xs = rng.normal(size=(3000, 6)) * np.array([1.0, 3.0, 1.0, 3.0, 50.0, 1e-3])
+    xs[::5, 1] = xs[::5, 3] + 1e-4 * rng.normal(size=len(xs[::5]))  # |s| inside the layer
+    xi = 0.0
+    for x1, x2, r1, r2, r3, z in xs.tolist():
+        e1, e2 = x1 - r1, x2 - r2
+        s = w1 * e1 + w2 * e2
+        k = gains.rho2 * s / (abs(s) if abs(s) > gains.eps else gains.eps)
+        a = -gains.k_P * e1 - gains.k_D * e2 + r3 - xi - k
+        m, h = MODEL_TABLES.terms(x1, x2)
+        v = xi + dt_ki * s
+        assert ctl.step(x1, x2, r1, r2, r3, z) == m * a + h + z
+        xi = gains.rho1 if v > gains.rho1 else (-gains.rho1 if v < -gains.rho1 else v)
+        assert (ctl.xi, ctl.s, ctl.kappa, ctl.a) == (xi, s, k, a)
 
 
 def test_zero_error_gives_the_inverse_dynamics_of_the_reference() -> None:
@@ -155,7 +183,7 @@ def test_zero_error_gives_the_inverse_dynamics_of_the_reference() -> None:
     model = rod_model()
     ctl = BaselineController(model)
     r1, r2, r3, z = 0.4, -0.7, 3.0, 2e-4
-    tau = ctl.step(0.0, r1, r2, r1, r2, r3, z)
+    tau = ctl.step(r1, r2, r1, r2, r3, z)
     expected = float(model.M(r1)) * r3 + float(model.C(r1, r2)) * r2 + model.D * r2
     expected += float(model.R(r1)) + z
     assert tau == pytest.approx(expected, rel=1e-12)
@@ -169,7 +197,7 @@ def test_perfect_knowledge_tracking_error_converges(sliding: str) -> None:
     """
     rate = 1000.0
     model = rod_model()
-    plant = OneDofPlant(model, hysteresis=BoucWen(k_z=0.3 * K), rate=rate, substeps=1, x0=(0.3, 0))
+    plant = OneDofPlant(model, hysteresis=bouc_wen(k_z=0.3 * K), rate=rate, substeps=1, x0=(0.3, 0))
     ref = sine_reference(0.5, 1 / 7, duration=40.0, rate=rate)
     ctl = TrackingController(
         BaselineController(model, BaselineGains(sliding=sliding), rate=rate), oracle_for(plant)
@@ -189,7 +217,7 @@ def test_sampling_error_shrinks_with_rate() -> None:
     finals = []
     for rate in (25.0, 100.0, 400.0):
         plant = OneDofPlant(
-            model, hysteresis=BoucWen(k_z=0.3 * K), rate=rate, substeps=round(1000 / rate)
+            model, hysteresis=bouc_wen(k_z=0.3 * K), rate=rate, substeps=round(1000 / rate)
         )
         ref = sine_reference(0.5, 1 / 7, duration=28.0, rate=rate)
         ctl = TrackingController(BaselineController(model, rate=rate), oracle_for(plant))

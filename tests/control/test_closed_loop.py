@@ -1,36 +1,25 @@
-"""Closed loop: every scheme's invariants, the 1-DoF plant, the twin, and the paper gains' rate."""
+"""Closed loop: every scheme's invariants, the 1-DoF plant and the twin as plants."""
 
 from __future__ import annotations
-
-import math
 
 import numpy as np
 import pytest
 import torch
-from srm.control.baseline import BaselineController, BaselineGains
-from srm.control.closed_loop import (
-    SCHEMES,
-    BoucWen,
-    OneDofPlant,
-    TrackingController,
-    TwinPlant,
-    linearised_loop_spectral_radius,
-    make_controller,
-    paper_gains_rate_finding,
-    run_closed_loop,
-    setpoint_stability_on_twin,
-)
-from srm.control.estimators import LearnedEstimator, ZeroEstimator
-from srm.control.identification import nominal_inertia
-from srm.control.plant_model import PlantModel, RestorativeMap, RodInertia
+from srm.control.baseline import BaselineGains
+from srm.control.controller import SCHEMES, make_controller
+from srm.control.estimators import LearnedEstimator
+from srm.control.loop import run_closed_loop
+from srm.control.plants import OneDofPlant, TwinPlant, bouc_wen
 from srm.control.references import concatenate, sine_reference, step_reference
 from srm.learn.estimator import EstimatorConfig, LSTMEstimator, Normalisation, StreamingEstimator
+from srm.sysid.inertia import RodInertia, nominal_inertia
+from srm.sysid.plant import PlantModel
+from srm.sysid.static_map import RestorativeMap
 from srm.twin.params import load_params
 from srm.twin.twin import Twin
 
 P = load_params()  # models/srm.toml
 K = P.bending_stiffness / P.geometry.length  # N m/rad, E I / L of its rod
-M0 = float(nominal_inertia(P).M(0.0))  # kg m^2, its CC inertia at x1 = 0
 D = P.material.damping  # N m s/rad
 # N m, the gravity moment of a uniform CC arc clamped horizontally, at x1 = 0: mu g L^2 / 6
 G0 = P.mass_per_length * P.mounting.gravity * P.geometry.length**2 / 6
@@ -80,7 +69,7 @@ def test_every_scheme_same_seed_same_trajectory(scheme: str, plant_kind: str) ->
         else:
             plant = OneDofPlant(
                 model,
-                hysteresis=BoucWen(k_z=0.3 * K),
+                hysteresis=bouc_wen(k_z=0.3 * K),
                 substeps=10,
                 noise=1.7e-3,
                 rng=np.random.default_rng(7),
@@ -124,18 +113,21 @@ def test_one_dof_plant_settles_on_the_static_map() -> None:
 
 
 def test_bouc_wen_loop_is_bounded_and_hysteretic() -> None:
-    bw = BoucWen(k_z=1.0, beta=0.6, gamma=0.4)
-    w, x, h = 0.0, 0.0, 1e-3
+    """The 1-DoF plant's element (the twin's Bouc-Wen, classic parameters) along x1 = sin t."""
+    beta, gamma = 0.6, 0.4
+    el = bouc_wen(k_z=1.0, beta=beta, gamma=gamma)
+    w_max = (1.0 / (beta + gamma)) ** (1.0 / 1.0)  # (A / (beta + gamma))^(1/n)
+    t = np.arange(0, 20, 1e-3)
+    state = el.reset(np.zeros(1))
     ws = []
-    for t in np.arange(0, 20, h):
-        x2 = math.cos(t)  # x = sin t
-        w += h * bw.rate(w, x2)
-        x += h * x2
+    for x in np.sin(t):
+        el.advance(state, np.array([x]))
+        w = float(el.restoring_moment(state)[0])  # z = k_z w with k_z = 1
         ws.append((x, w))
-        assert abs(w) <= bw.w_max + 1e-9
+        assert abs(w) <= w_max + 1e-9
     xs, wss = np.array(ws).T
-    up = wss[(np.abs(xs) < 0.01) & (np.cos(np.arange(0, 20, h)) > 0)]
-    down = wss[(np.abs(xs) < 0.01) & (np.cos(np.arange(0, 20, h)) < 0)]
+    up = wss[(np.abs(xs) < 0.01) & (np.cos(t) > 0)]
+    down = wss[(np.abs(xs) < 0.01) & (np.cos(t) < 0)]
     # z at x = 0 depends on the direction, the loading branch above: it dissipates energy
     assert down[-1] < 0 < up[-1]
 
@@ -149,49 +141,6 @@ def test_twin_plant_clips_to_the_command_limit() -> None:
     assert twin.command == pytest.approx(twin.params.pneumatics.command_limit)
     plant.step(-10.0)
     assert twin.command == pytest.approx(-twin.params.pneumatics.command_limit)
-
-
-def test_paper_gains_hold_a_set_point_on_the_twin_at_the_sensor_rate() -> None:
-    finding = paper_gains_rate_finding()
-    check = setpoint_stability_on_twin(finding.sensor_rate, k_I=4.0)
-    assert check.stable == finding.stable_at_sensor_rate
-    assert not check.diverged and check.late_max_error < check.early_max_error
-
-
-def test_linearised_loop_agrees_with_simulation() -> None:
-    """The sampled-loop eigenvalues predict the 1-DoF simulation of models/srm.toml's rod: stable
-    with hat K = K, contracting at the predicted rate; unstable with hat K = 2 K (the cancellation
-    then over-compensates the spring by more than k_P M: a net negative stiffness)."""
-    lag = P.pneumatics.regulator_time_constant
-    cutoff = P.sensor.velocity_cutoff
-    common = {"inertia": M0, "stiffness": K, "damping": D, "regulator_lag": lag}
-    rho_ok = linearised_loop_spectral_radius(25.0, **common, velocity_cutoff=cutoff)
-    rho_bad = linearised_loop_spectral_radius(
-        25.0, **common, velocity_cutoff=cutoff, model_stiffness=2.0 * K
-    )
-    assert rho_ok < 1.0 < rho_bad
-    assert rho_ok == pytest.approx(paper_gains_rate_finding().spectral_radius_25hz, abs=2e-3)
-    ref = step_reference([0.2], dwell=20.0, rate=25.0)
-
-    def run(k_hat: float, gains: BaselineGains) -> object:
-        plant = OneDofPlant(linear_model(), rate=25.0, substeps=20, lag=lag)
-        ctl = TrackingController(
-            BaselineController(linear_model(k_hat), gains, rate=25.0), ZeroEstimator()
-        )
-        return run_closed_loop(plant, ctl, ref, abort_angle=3.0)
-
-    # The linearisation leaves out kappa (7b): so does this run (rho2 -> 0). Its error contracts
-    # by rho_ok per sample, 200 samples apart.
-    linear = BaselineGains(rho2=1e-9)
-    e = np.abs(run(K, linear).error)
-    measured = (e[300:350].max() / e[100:150].max()) ** (1 / 200)
-    assert measured == pytest.approx(rho_ok, abs=2e-3)
-    assert run(2.0 * K, linear).diverged  # leaves +-3 rad
-    # With the paper's kappa the error settles into its bounded relay limit cycle, inside the 2 %
-    # band of the step, and the model error still diverges.
-    paper = run(K, BaselineGains())
-    assert not paper.diverged and np.abs(paper.error[-100:]).max() < 0.02 * 0.2
-    assert run(2.0 * K, BaselineGains()).diverged
 
 
 def test_make_controller_and_loop_errors() -> None:

@@ -6,16 +6,11 @@ import numpy as np
 import pytest
 import torch
 from srm.control.classifier import HIGH_OMEGA, LOW_OMEGA, classify_modes
-from srm.control.closed_loop import (
-    BoucWen,
-    OneDofPlant,
-    TrackingController,
-    make_controller,
-    run_closed_loop,
-)
+from srm.control.controller import TrackingController, make_controller
 from srm.control.estimators import LearnedEstimator, OracleEstimator, ZeroEstimator
+from srm.control.loop import run_closed_loop
 from srm.control.multimodal import MultiModalEstimator
-from srm.control.plant_model import PlantModel, RestorativeMap, RodInertia
+from srm.control.plants import OneDofPlant, bouc_wen
 from srm.control.references import combined_reference
 from srm.learn.estimator import (
     EstimatorConfig,
@@ -24,6 +19,9 @@ from srm.learn.estimator import (
     StreamingEstimator,
     save_checkpoint,
 )
+from srm.sysid.inertia import RodInertia
+from srm.sysid.plant import PlantModel
+from srm.sysid.static_map import RestorativeMap
 
 K = 0.0129  # N m/rad
 
@@ -118,7 +116,7 @@ def test_multi_modal_with_identical_estimators_equals_single_modal() -> None:
     ):
         plant = OneDofPlant(
             model,
-            hysteresis=BoucWen(k_z=0.3 * K),
+            hysteresis=bouc_wen(k_z=0.3 * K),
             substeps=10,
             noise=1.7e-3,
             rng=np.random.default_rng(0),

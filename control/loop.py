@@ -1,0 +1,134 @@
+"""Run a controller against a plant at the control rate and return the time histories.
+
+Per sample k: measure (x1_k, x2_k); tau_k from the controller (hat z_k from x1_k, x2_k and
+tau_{k-1}, then eq. 6); clip to the actuator range; hold tau_k over [t_k, t_{k+1}].
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from srm.control.controller import TrackingController
+from srm.control.multimodal import MultiModalEstimator
+from srm.control.plants import Plant
+from srm.control.references import Reference
+from srm.twin.twin import SimulationDiverged
+
+
+@dataclass(frozen=True)
+class ClosedLoopResult:
+    """Time histories (n,) of one closed-loop run; ``diverged`` if it stopped early."""
+
+    scheme: str
+    rate: float  # Hz
+    t: np.ndarray  # s
+    r1: np.ndarray  # rad
+    x1: np.ndarray  # rad, measured
+    x2: np.ndarray  # rad/s, measured
+    x1_true: np.ndarray  # rad
+    z_true: np.ndarray  # N m
+    z_hat: np.ndarray  # N m
+    tau: np.ndarray  # N m, the law's output
+    tau_applied: np.ndarray  # N m, after the actuator limit
+    xi: np.ndarray  # rad/s^2, integrator state used at the sample
+    s: np.ndarray  # sliding variable
+    mode: np.ndarray  # active mode (-1 for single-modal schemes)
+    diverged: bool = False
+    segments: tuple = field(default=())
+
+    @property
+    def error(self) -> np.ndarray:
+        """Tracking error e1 = x1_true - r1 (rad)."""
+        return self.x1_true - self.r1
+
+    def rmse(self, segment: str | None = None, *, measured: bool = False) -> float:
+        """RMSE (rad) of x1 - r1 over a named segment of the reference (None/"all": all)."""
+        x = self.x1 if measured else self.x1_true
+        sel = slice(None)
+        if segment not in (None, "all"):
+            match = [s for s in self.segments if s.name == segment]
+            if not match:
+                raise KeyError(f"no segment {segment!r}")
+            sel = match[0].slice
+        e = x[sel] - self.r1[sel]
+        return float(np.sqrt(np.mean(e**2)))
+
+    @property
+    def saturated_fraction(self) -> float:
+        return float(np.mean(self.tau != self.tau_applied)) if self.tau.size else 0.0
+
+
+def run_closed_loop(
+    plant: Plant,
+    controller: TrackingController,
+    reference: Reference,
+    *,
+    abort_angle: float = math.pi,
+) -> ClosedLoopResult:
+    """Drive ``plant`` with ``controller`` along ``reference`` (one sample per control period).
+
+    Stops early with ``diverged=True`` if |x1| exceeds ``abort_angle`` (rad), tau is non-finite,
+    or the plant raises ``SimulationDiverged`` (the twin then holds its last good state).
+    """
+    if not math.isclose(plant.rate, reference.rate) or not math.isclose(
+        controller.rate, reference.rate
+    ):
+        raise ValueError(
+            f"plant ({plant.rate} Hz), controller ({controller.rate} Hz) and reference "
+            f"({reference.rate} Hz) must share one rate"
+        )
+    n = reference.n
+    cols = {k: np.full(n, np.nan) for k in ("t", "x1", "x2", "x1t", "zt", "zh", "tau", "ta", "xi")}
+    cols["s"] = np.full(n, np.nan)
+    mode = np.full(n, -1, dtype=np.int8)
+    r1, r2, r3 = reference.r1.tolist(), reference.r2.tolist(), reference.r3.tolist()
+    lim = plant.tau_limit
+    controller.reset()
+    m = plant.reset()
+    tau_prev = 0.0
+    diverged = False
+    est = controller.estimator
+    base = controller.baseline
+    done = 0
+    for k in range(n):
+        t = k / reference.rate
+        xi = base.xi
+        tau = controller.step(m.x1, m.x2, r1[k], r2[k], r3[k], tau_prev)
+        x1t, zt = plant.truth()
+        applied = max(-lim, min(lim, tau))
+        cols["t"][k], cols["x1"][k], cols["x2"][k] = t, m.x1, m.x2
+        cols["x1t"][k], cols["zt"][k], cols["zh"][k] = x1t, zt, controller.z_hat
+        cols["tau"][k], cols["ta"][k], cols["xi"][k], cols["s"][k] = tau, applied, xi, base.s
+        if isinstance(est, MultiModalEstimator):
+            mode[k] = est.active
+        done = k + 1
+        if not math.isfinite(tau) or abs(x1t) > abort_angle:
+            diverged = True
+            break
+        try:
+            m = plant.step(applied)
+        except SimulationDiverged:
+            diverged = True
+            break
+        tau_prev = applied
+    cut = slice(0, done)
+    return ClosedLoopResult(
+        scheme=controller.name,
+        rate=reference.rate,
+        t=cols["t"][cut],
+        r1=reference.r1[cut].copy(),
+        x1=cols["x1"][cut],
+        x2=cols["x2"][cut],
+        x1_true=cols["x1t"][cut],
+        z_true=cols["zt"][cut],
+        z_hat=cols["zh"][cut],
+        tau=cols["tau"][cut],
+        tau_applied=cols["ta"][cut],
+        xi=cols["xi"][cut],
+        s=cols["s"][cut],
+        mode=mode[cut],
+        diverged=diverged,
+        segments=reference.segments,
+    )
