@@ -69,12 +69,22 @@ class SineSegments:
     def __call__(self, t: np.ndarray) -> np.ndarray:
         """A(t) (bar) at times t (s); t beyond the last segment is an error."""
         t = np.asarray(t, dtype=float)
+        i = self._segment(t)
+        return self.amplitude[i] * np.sin(2.0 * np.pi * self.freq[i] * (t - self.start[i]))
+
+    def rate(self, t: np.ndarray) -> np.ndarray:
+        """dA/dt (bar/s) at times t (s): A1 2 pi w cos(2 pi w (t - start)) within each segment."""
+        t = np.asarray(t, dtype=float)
+        i = self._segment(t)
+        w = 2.0 * np.pi * self.freq[i]
+        return self.amplitude[i] * w * np.cos(w * (t - self.start[i]))
+
+    def _segment(self, t: np.ndarray) -> np.ndarray:
         if t.size and (t.min() < self.start[0] or t.max() >= self.end[-1]):
             raise ValueError(
                 f"t must lie in [{self.start[0]}, {self.end[-1]}) s, got [{t.min()}, {t.max()}]"
             )
-        i = np.searchsorted(self.start, t, side="right") - 1
-        return self.amplitude[i] * np.sin(2.0 * np.pi * self.freq[i] * (t - self.start[i]))
+        return np.searchsorted(self.start, t, side="right") - 1
 
 
 def sine_segments(

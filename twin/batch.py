@@ -14,11 +14,11 @@ from collections.abc import Sequence
 import mujoco
 import mujoco.batch
 import numpy as np
-from srm.twin import hysteresis, names
-from srm.twin.mjcf import bend_dofs, compile_twin
+from srm.twin.mjcf import compile_twin
 from srm.twin.params import SRMParams, load_params
-from srm.twin.pneumatics import GROUP_PROJECTIONS, command_to_pressures
-from srm.twin.sensors import EMSensor, tip_angle_from_axis
+from srm.twin.pneumatics import command_to_pressures
+from srm.twin.reduction import Readout
+from srm.twin.sensors import EMSensor
 from srm.twin.twin import SimulationDiverged
 
 
@@ -76,26 +76,21 @@ class BatchTwin:
         if not shared:
             self.batch.set_models(models)
         self._models = models
-        element = None
         decl = compiled[0].declaration
-        if decl is not None:
-            element, dofs = hysteresis.from_declaration(decl, self.model)
-            if not shared:
-                rows = np.stack([c.declaration.rows for c in compiled])
-                element = hysteresis.make_element(element.type_name, rows)
-        self.element = element
-        if element is None:
-            dofs = bend_dofs(self.model)
-        self.dofs = dofs
-        self._act_ids = [self.model.actuator(names.group_actuator(g)).id for g in range(3)]
+        rows = None
+        if decl is not None and not shared:
+            rows = np.stack([c.declaration.rows for c in compiled])
+        # One readout for all: the simulations share the layout (only their numbers differ).
+        self.readout = Readout.from_declaration(self.model, decl, advanced=self.native, rows=rows)
+        self.element = self.readout.element
+        self.dofs = self.readout.dofs
+        self._act_ids = self.readout.act_ids
         # N m/bar per simulation, from the compiled models as Twin reads it.
         gains = [float(m.actuator_gainprm[self._act_ids[0], 0]) for m in models]
         self.gamma = np.array(gains if not shared else gains * nsim)
         self.substeps = p0.substeps
         self.period = 1.0 / p0.sensor.rate
-        self._act_adr = [self.model.actuator_actadr[i] for i in self._act_ids]
-        self._tip = self.model.site(names.TIP_SITE).id
-        self._home = self.model.key("home").id
+        self._home = self.readout.home
         self.qpos = self.batch.bind("qpos")
         self.qvel = self.batch.bind("qvel")
         self.ctrl = self.batch.bind("ctrl")
@@ -133,38 +128,20 @@ class BatchTwin:
         return self._measure()
 
     def tip_angles(self) -> np.ndarray:
-        """The tip frames' bending angles (rad), as the EM sensor reads them."""
-        x = self.site_xmat[:, self._tip].reshape(self.nsim, 3, 3)[:, :, 0]
-        # math.atan2 per simulation, as Twin does: np.arctan2 may differ in the last bit.
-        return np.array([tip_angle_from_axis(row) for row in x])
+        """The tip frames' bending angles (rad), as the EM sensor reads them, (nsim,)."""
+        return self.readout.tip_angle(self.site_xmat)
 
     def truth_x1(self) -> np.ndarray:
         """True tip angles from the joint sums (rad), (nsim,)."""
-        # Row by row, the single Twin's reduction order (an axis-1 sum may reorder the adds).
-        return np.array([np.sum(row) for row in self.qpos[:, self.dofs]])
+        return self.readout.joint_tip_angle(self.qpos)
 
     def z_true(self) -> np.ndarray:
         """True hysteresis moments (N m), (nsim,)."""
-        if self.element is None:
-            return np.zeros(self.nsim)
-        state = self.hstate
-        if not self.native:  # advance a copy to the current angles, as Twin does
-            state = state.copy()
-            self.element.advance(state, self.qpos[:, self.dofs])
-        restoring = self.element.restoring_moment(state)
-        j = np.full(restoring.shape[1], 1.0 / restoring.shape[1])
-        return np.array([float(j @ row) for row in restoring])
+        return self.readout.z_true(self.qpos, self.hstate)
 
     def tau(self) -> np.ndarray:
         """Actuation moments of the current regulator pressures (N m), (nsim,)."""
-        # Row by row, as Twin.truth computes it (bit for bit).
-        pressures = self.act[:, self._act_adr]
-        return np.array(
-            [
-                g * float(GROUP_PROJECTIONS @ row)
-                for g, row in zip(self.gamma, pressures, strict=True)
-            ]
-        )
+        return self.readout.tau(self.act, self.gamma)
 
     def step(self, commands: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Hold commands (nsim,) bar for one sensor period; returns the sensors' (x1, x2)."""

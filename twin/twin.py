@@ -13,12 +13,12 @@ from typing import Any
 
 import mujoco
 import numpy as np
-from srm.twin import hysteresis, names, plugin
-from srm.twin.mjcf import bend_dofs, compile_twin
+from srm.twin import plugin
+from srm.twin.mjcf import compile_twin
 from srm.twin.params import SRMParams, load_params
-from srm.twin.pneumatics import GROUP_PROJECTIONS, command_to_pressures
-from srm.twin.reduction import Reduction
-from srm.twin.sensors import EMSensor, Measurement, tip_angle_from_axis
+from srm.twin.pneumatics import command_to_pressures
+from srm.twin.reduction import Readout
+from srm.twin.sensors import EMSensor, Measurement
 
 _STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
 
@@ -75,26 +75,20 @@ class Twin:
         self.model = compiled.model
         self.native = compiled.native
         self.data = mujoco.MjData(self.model)
-        self.element = None
-        if compiled.declaration is not None:
-            # The element runs beside MuJoCo on the Python path; on the native path it only
-            # reads the plugin's state for z_true.
-            self.element, dofs = hysteresis.from_declaration(compiled.declaration, self.model)
-        else:
-            dofs = bend_dofs(self.model)
-        self.dofs = dofs
-        n = len(dofs)
-        # Slices give views (no copies) in the hot loop when the hinges are contiguous.
-        contiguous = np.array_equal(dofs, np.arange(dofs[0], dofs[0] + n))
-        self._sel = slice(int(dofs[0]), int(dofs[0]) + n) if contiguous else dofs
-        self.reduction = Reduction(self.model, dofs)
-        self._act_ids = [self.model.actuator(names.group_actuator(g)).id for g in range(3)]
-        # N m/bar; read from the compiled model (the XML's digits), not recomputed.
-        self.gamma = float(self.model.actuator_gainprm[self._act_ids[0], 0])
+        # On the Python path the element runs beside MuJoCo; natively it only reads the plugin's
+        # state for z_true.
+        self.readout = Readout.from_declaration(
+            self.model, compiled.declaration, advanced=self.native
+        )
+        self.element = self.readout.element
+        self.dofs = self.readout.dofs
+        self._sel = self.readout.sel
+        self.reduction = self.readout.reduction
+        self._act_ids = self.readout.act_ids
+        self.gamma = self.readout.gamma  # N m/bar
         self.substeps = self.params.substeps
         self.period = 1.0 / self.params.sensor.rate
-        self._tip = self.model.site(names.TIP_SITE).id
-        self._home = self.model.key("home").id
+        self._home = self.readout.home
         self._state_size = mujoco.mj_stateSize(self.model, _STATE_SPEC)
         self.seed = seed
         self.reset()
@@ -183,7 +177,7 @@ class Twin:
         # mj_step leaves the kinematics at the step's start; refresh them so the sensor reads the
         # tip frame at the sample instant (the MJCF's framexaxis sensor reads the same frame).
         mujoco.mj_kinematics(self.model, self.data)
-        return tip_angle_from_axis(self.data.site_xmat[self._tip].reshape(3, 3)[:, 0])
+        return self.readout.tip_angle(self.data.site_xmat)
 
     # --- what a lab sees, what only a twin knows ----------------------------------------------
     def observe(self) -> Measurement:
@@ -191,35 +185,23 @@ class Twin:
 
     def truth(self) -> Truth:
         d = self.data
-        red = self.reduction
-        restoring = self.hysteresis_restoring()
-        pressures = d.act[[self.model.actuator_actadr[i] for i in self._act_ids]].copy()
+        r = self.readout
         return Truth(
             t=self.sample_index * self.period,
-            x1=red.tip_angle(d.qpos),
-            x2=red.tip_rate(d.qvel),
-            z_true=red.hysteresis_moment(restoring),
-            tau=self.gamma * float(GROUP_PROJECTIONS @ pressures),
+            x1=r.joint_tip_angle(d.qpos),
+            x2=r.tip_rate(d.qvel),
+            z_true=r.z_true(d.qpos, self.hstate),
+            tau=r.tau(d.act),
             qpos=d.qpos[self.dofs].copy(),
-            cc_residual=red.cc_residual(d.qpos),
-            pressures=pressures,
+            cc_residual=self.reduction.cc_residual(d.qpos),
+            pressures=r.pressures(d.act),
             command_pressures=d.ctrl[self._act_ids].copy(),
             saturated=self.saturated,
         )
 
     def hysteresis_restoring(self) -> np.ndarray:
-        """The element's restoring moment per joint (N m) at the current joint angles.
-
-        The plugin's state is already advanced to them after mj_step; the Python element's is at
-        the last step's starting angles, so a copy is advanced first (both paths then agree).
-        """
-        if self.element is None:
-            return np.zeros(len(self.dofs))
-        state = self.hstate
-        if not self.native:
-            state = state.copy()
-            self.element.advance(state, self.data.qpos[self._sel])
-        return self.element.restoring_moment(state)
+        """The element's restoring moment per joint (N m) at the current joint angles."""
+        return self.readout.restoring(self.data.qpos, self.hstate)
 
     # --- save / restore ---------------------------------------------------------------------
     def get_state(self) -> dict[str, Any]:

@@ -1,24 +1,25 @@
-"""dm_control integration: dm_control suite_test's invariants, plus the twin in the loop."""
+"""The tip-tracking environment: dm_control suite_test's invariants, the twin in the loop, and a
+reference drawn from the training excitations (eq. 3 steps, eq. 4 sines)."""
 
 from __future__ import annotations
 
 import math
-import pickle
 
 import numpy as np
 import pytest
 from absl.testing import absltest
 from dm_env import test_utils
-from srm.twin import env as twin_env
+from srm.learn import env as learn_env
+from srm.learn.excitation import sine_excitation, step_excitation
 from srm.twin.params import load_params
 from srm.twin.twin import Twin
 
 PARAMS = load_params()
-KINDS = twin_env.REFERENCE_KINDS
+KINDS = learn_env.REFERENCE_KINDS
 
 
-def _config(kind: str) -> twin_env.TrackingConfig:
-    return twin_env.TrackingConfig(reference=twin_env.ReferenceConfig(kind=kind))
+def _config(kind: str) -> learn_env.TrackingConfig:
+    return learn_env.TrackingConfig(reference=learn_env.ReferenceConfig(kind=kind))
 
 
 def _rollout(env, *, policy_seed: int, n_steps: int) -> dict[str, np.ndarray]:
@@ -40,9 +41,9 @@ def _rollout(env, *, policy_seed: int, n_steps: int) -> dict[str, np.ndarray]:
 # --- suite_test's invariants ----------------------------------------------------------------------
 @pytest.mark.parametrize("kind", KINDS)
 def test_same_seed_same_trajectory_different_seeds_differ(kind):
-    a = _rollout(twin_env.load(seed=3, config=_config(kind)), policy_seed=0, n_steps=75)
-    b = _rollout(twin_env.load(seed=3, config=_config(kind)), policy_seed=0, n_steps=75)
-    c = _rollout(twin_env.load(seed=4, config=_config(kind)), policy_seed=0, n_steps=75)
+    a = _rollout(learn_env.load(seed=3, config=_config(kind)), policy_seed=0, n_steps=75)
+    b = _rollout(learn_env.load(seed=3, config=_config(kind)), policy_seed=0, n_steps=75)
+    c = _rollout(learn_env.load(seed=4, config=_config(kind)), policy_seed=0, n_steps=75)
     for key in a:
         np.testing.assert_array_equal(a[key], b[key], err_msg=key)  # bit for bit
     assert not np.array_equal(a["measurement"], c["measurement"])  # sensor noise
@@ -50,7 +51,7 @@ def test_same_seed_same_trajectory_different_seeds_differ(kind):
 
 
 def test_episodes_restart_at_rest_with_a_new_reference():
-    env = twin_env.load(seed=5, time_limit=1.0)
+    env = learn_env.load(seed=5, time_limit=1.0)
     first = env.reset()
     while not env.step([1.5]).last():
         pass
@@ -65,7 +66,7 @@ def test_episodes_restart_at_rest_with_a_new_reference():
 @pytest.mark.parametrize("kind", KINDS)
 def test_observations_match_spec_and_rewards_are_bounded(kind):
     time_limit = 4.0  # s
-    env = twin_env.load(seed=1, time_limit=time_limit, config=_config(kind))
+    env = learn_env.load(seed=1, time_limit=time_limit, config=_config(kind))
     obs_spec = env.observation_spec()
     spec = env.action_spec()
     rng = np.random.default_rng(2)
@@ -91,19 +92,19 @@ class DmEnvConformanceTest(test_utils.EnvironmentTestMixin, absltest.TestCase):
     """dm_env's own conformance checks (reset/step/spec) on the tracking environment."""
 
     def make_object_under_test(self):
-        return twin_env.load(seed=0, time_limit=2.0)
+        return learn_env.load(seed=0, time_limit=2.0)
 
 
 # --- action -------------------------------------------------------------------------------------
 def test_action_spec_is_the_command_limit_and_is_enforced():
-    env = twin_env.load(seed=0)
+    env = learn_env.load(seed=0)
     spec = env.action_spec()
     lim = PARAMS.pneumatics.command_limit
     assert spec.shape == (1,) and spec.dtype == np.float64
     np.testing.assert_array_equal(spec.minimum, -lim)
     np.testing.assert_array_equal(spec.maximum, lim)
 
-    over, at = twin_env.load(seed=0), twin_env.load(seed=0)
+    over, at = learn_env.load(seed=0), learn_env.load(seed=0)
     over.reset()
     at.reset()
     for _ in range(20):
@@ -122,33 +123,9 @@ def test_action_spec_is_the_command_limit_and_is_enforced():
 
 
 # --- the twin in the loop ------------------------------------------------------------------------
-def test_physics_steps_exactly_like_the_twin():
-    physics = twin_env.Physics.from_params(PARAMS)
-    physics.reset()
-    twin = Twin(PARAMS, seed=0, native=False)  # the env steps the Python reference element
-    commands = np.random.default_rng(7).uniform(-3.5, 3.5, 40)  # bar; some saturate
-    for command in commands:
-        twin.step(command)
-        physics.set_command(command)
-        physics.step(PARAMS.substeps)
-        truth = twin.truth()
-        np.testing.assert_array_equal(physics.data.qpos, twin.data.qpos)
-        np.testing.assert_array_equal(physics.data.qvel, twin.data.qvel)
-        np.testing.assert_array_equal(physics.chamber_pressures(), truth.pressures)
-        np.testing.assert_array_equal(physics.hysteresis_state(), twin.hstate)
-        assert physics.hysteresis_moment() == truth.z_true
-        assert physics.saturated == truth.saturated
-        # The sensor site's orientation agrees with the chain's tip angle at the sample instant.
-        assert physics.tip_angle() == pytest.approx(truth.x1, abs=1e-12)
-        assert physics.tip_rate() == pytest.approx(truth.x2, abs=1e-12)
-        # Twin.gamma is the parameters' gain, the model's actuators carry it to the XML's 6 digits.
-        assert physics.actuation_moment() == pytest.approx(truth.tau, rel=1e-5, abs=1e-12)
-    assert any(abs(c) > PARAMS.pneumatics.pressure_max for c in commands)
-
-
 def test_observations_are_the_twins_measurements_without_noise():
     params = PARAMS.replace(sensor={"angle_noise": 0.0})
-    env = twin_env.load(seed=0, params=params)
+    env = learn_env.load(seed=0, params=params)
     twin = Twin(params, seed=0)
     env.reset()
     for command in np.random.default_rng(8).uniform(-2.0, 2.0, 40):
@@ -159,7 +136,7 @@ def test_observations_are_the_twins_measurements_without_noise():
 
 def _slow_cycle_loop(params, *, period: float = 20.0, amplitude: float = 2.0):
     """Triangular command 0 -> +A, then one closed cycle +A -> -A -> +A: (A, x1, z) per sample."""
-    env = twin_env.load(seed=0, params=params, time_limit=math.inf)
+    env = learn_env.load(seed=0, params=params, time_limit=math.inf)
     env.reset()
     dt = env.control_timestep()
     n_quarter, n_cycle = round(period / 4 / dt), round(period / dt)
@@ -190,40 +167,13 @@ def test_hysteresis_element_is_active_in_the_environment():
     assert area > 3.0 * area_lag_only > 0.0
 
 
-def test_state_copy_and_pickle_include_the_hysteresis_memory():
-    physics = twin_env.Physics.from_params(PARAMS)
-    physics.reset()
-    physics.set_command(1.5)
-    physics.step(400)
-    saved = physics.get_state()
-    nh = physics.hysteresis_state().size
-    assert saved.shape == (physics.model.nq + physics.model.nv + physics.model.na + nh,)
-    clone = physics.copy()
-    unpickled = pickle.loads(pickle.dumps(physics))
-
-    def continue_(p):
-        p.set_command(-1.0)
-        p.step(300)
-        return p.joint_angles(), p.hysteresis_moment()
-
-    q_a, z_a = continue_(physics)
-    q_c, z_c = continue_(clone)
-    q_u, z_u = continue_(unpickled)
-    physics.set_state(saved)
-    q_b, z_b = continue_(physics)
-    np.testing.assert_array_equal(q_a, q_b)
-    np.testing.assert_array_equal(q_a, q_c)
-    np.testing.assert_array_equal(q_a, q_u)
-    assert z_a == z_b == z_c == z_u != 0.0
-
-
 # --- reward, reference, configuration -------------------------------------------------------------
 @pytest.mark.parametrize("kind", KINDS)
 def test_reward_rises_with_tracking(kind):
     """A PI loop on the observations tracks the reference; doing nothing does not."""
 
     def mean_reward(kp: float, ki: float) -> float:
-        env = twin_env.load(seed=1, time_limit=12.0, config=_config(kind))
+        env = learn_env.load(seed=1, time_limit=12.0, config=_config(kind))
         ts, integral, rewards = env.reset(), 0.0, []
         while not ts.last():
             error = ts.observation["reference"][0] - ts.observation["measurement"][0]
@@ -236,59 +186,68 @@ def test_reward_rises_with_tracking(kind):
     assert tracking > 0.7 and tracking > idle + 0.3
 
 
-def test_step_reference_holds_each_level_for_the_dwell():
-    cfg = twin_env.ReferenceConfig(kind="steps")
-    period = 1.0 / PARAMS.sensor.rate
-    ref = twin_env.Reference(cfg, period=period, rng=np.random.default_rng(0))
-    r = np.array([ref.value(), *(ref.advance() for _ in range(5000))])  # 200 s
-    assert np.all(np.abs(r[:, 0]) <= cfg.amplitude) and np.all(r[:, 1] == 0.0)
-    switches = np.flatnonzero(np.diff(r[:, 0]) != 0.0) + 1
-    holds = np.diff(np.concatenate([[0], switches])) * period  # s
-    assert len(switches) >= 20 and np.all(holds >= cfg.dwell - 1e-9)
+@pytest.mark.parametrize("kind", KINDS)
+def test_reference_is_the_training_excitation_in_rad(kind):
+    cfg = learn_env.ReferenceConfig(kind=kind)
+    rate, n = PARAMS.sensor.rate, 5000  # 200 s
+    seed = np.random.SeedSequence(0)
+    r1, r2 = learn_env.reference_signal(cfg, n, rate=rate, seed=seed)
+    rng = np.random.default_rng(seed)
+    if kind == "step":
+        expected = step_excitation(
+            n, rate=rate, rng=rng, p_update=cfg.switch_probability, dwell=cfg.dwell,
+            amplitude=cfg.amplitude,
+        )  # fmt: skip
+        np.testing.assert_array_equal(r2, 0.0)
+        switches = np.flatnonzero(np.diff(r1) != 0.0) + 1
+        holds = np.diff(np.concatenate([[0], switches])) / rate  # s
+        assert len(switches) >= 20 and np.all(holds >= cfg.dwell - 1e-9)
+    else:
+        expected = sine_excitation(
+            n, rate=rate, rng=rng, amplitude=cfg.amplitude, freq_range=cfg.frequency_range
+        )
+        # Trapezoidal integration of r2 reproduces r1 except across the redraws (r2 jumps there).
+        predicted = r1[:-1] + 0.5 / rate * (r2[:-1] + r2[1:])
+        assert np.mean(np.abs(predicted - r1[1:]) < 1e-4) > 0.95 and np.std(r1) > 0.1
+        assert (
+            np.max(np.abs(np.diff(r1)))
+            <= cfg.amplitude * 2 * math.pi * cfg.frequency_range[1] / rate
+        )
+    np.testing.assert_array_equal(r1, expected)
+    assert np.all(np.abs(r1) <= cfg.amplitude)
+    # A longer signal from the same seed extends this one (episodes of any length).
+    long1, long2 = learn_env.reference_signal(cfg, 2 * n, rate=rate, seed=seed)
+    np.testing.assert_array_equal(long1[:n], r1)
+    np.testing.assert_array_equal(long2[:n], r2)
 
 
-def test_sine_reference_is_continuous_and_its_rate_is_consistent():
-    cfg = twin_env.ReferenceConfig(kind="sine")
-    period = 1.0 / PARAMS.sensor.rate
-    ref = twin_env.Reference(cfg, period=period, rng=np.random.default_rng(0))
-    r = np.array([ref.value(), *(ref.advance() for _ in range(5000))])
-    assert np.all(np.abs(r[:, 0]) <= cfg.amplitude)
-    max_slope = cfg.amplitude * 2 * math.pi * cfg.frequency_range[1]  # rad/s
-    assert np.max(np.abs(np.diff(r[:, 0]))) <= max_slope * period
-    # Trapezoidal integration of r2 reproduces r1 except across the redraws (each half period).
-    predicted = r[:-1, 0] + 0.5 * period * (r[:-1, 1] + r[1:, 1])
-    ok = np.abs(predicted - r[1:, 0]) < 1e-4
-    assert np.mean(ok) > 0.95 and np.std(r[:, 0]) > 0.1
+@pytest.mark.parametrize("kind", KINDS)
+def test_the_episode_observes_its_reference_signal_beyond_the_first_block(kind):
+    env = learn_env.load(seed=2, config=_config(kind), time_limit=math.inf)
+    ts = env.reset()
+    task, physics = env.task, env.physics
+    n = round(2.5 * learn_env.DEFAULT_TIME_LIMIT * PARAMS.sensor.rate)  # grows the block twice
+    seen = [ts.observation["reference"]]
+    for _ in range(n - 1):
+        task.after_step(physics)  # the sample clock alone: the physics need not move
+        seen.append(task.get_observation(physics)["reference"])
+    r1, r2 = learn_env.reference_signal(
+        task.config.reference, n, rate=PARAMS.sensor.rate, seed=task.reference_seed
+    )
+    np.testing.assert_array_equal(np.array(seen), np.stack([r1, r2], axis=1))
 
 
 def test_bad_configuration_names_the_field():
     with pytest.raises(ValueError, match=r"reference\.kind"):
-        twin_env.ReferenceConfig(kind="square")
+        learn_env.ReferenceConfig(kind="square")
     with pytest.raises(ValueError, match=r"reference\.frequency_range"):
-        twin_env.ReferenceConfig(frequency_range=(0.3, 0.1))
+        learn_env.ReferenceConfig(frequency_range=(0.3, 0.1))
+    with pytest.raises(ValueError, match=r"reference\.frequency_range"):
+        sine = learn_env.ReferenceConfig(kind="sine", frequency_range=(1.0, 20.0))  # Hz > rate/2
+        learn_env.load(config=learn_env.TrackingConfig(reference=sine))
     with pytest.raises(ValueError, match=r"tracking\.margin"):
-        twin_env.TrackingConfig(margin=0.0)
+        learn_env.TrackingConfig(margin=0.0)
     with pytest.raises(ValueError, match="seed"):
-        twin_env.load(seed=-1)
+        learn_env.load(seed=-1)
     with pytest.raises(ValueError, match="time_limit"):
-        twin_env.load(seed=0, time_limit=0.0)
-
-
-def test_physics_from_the_committed_xml_runs_the_native_plugin():
-    """dm_control's own loader on models/srm.xml: the plugin steps inside mj_step, z is read."""
-    from srm.twin import plugin
-    from srm.twin.mjcf import DEFAULT_XML_PATH
-
-    if not plugin.load():
-        pytest.skip(f"srm.hysteresis plugin not available: {plugin.unavailable_reason()}")
-    native = twin_env.Physics.from_xml_path(str(DEFAULT_XML_PATH))
-    python = twin_env.Physics.from_params(PARAMS)
-    for physics in (native, python):
-        physics.reset()
-    for command in np.linspace(0.0, 2.0, 20):
-        for physics in (native, python):
-            physics.set_command(command)
-            physics.step(PARAMS.substeps)
-    assert native.hysteresis_moment() != 0.0
-    assert native.hysteresis_moment() == pytest.approx(python.hysteresis_moment(), rel=1e-6)
-    np.testing.assert_allclose(native.joint_angles(), python.joint_angles(), atol=1e-9)
+        learn_env.load(seed=0, time_limit=0.0)
