@@ -12,7 +12,6 @@ pressures, z_true, the CC residual) is read beside it for the recording alone.
 from __future__ import annotations
 
 import argparse
-import json
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,23 +21,17 @@ import mujoco
 import numpy as np
 from srm.control.baseline import BaselineGains
 from srm.control.classifier import MODE_NAMES, WINDOW, stft_dominant_frequency
-from srm.control.closed_loop import (
-    SCHEMES,
-    ClosedLoopResult,
-    TwinPlant,
-    make_controller,
-    run_closed_loop,
-)
+from srm.control.controller import SCHEMES, make_controller
 from srm.control.estimators import Estimator
-from srm.control.plant_model import PlantModel
+from srm.control.loop import ClosedLoopResult, run_closed_loop
+from srm.control.plants import TwinPlant
 from srm.control.references import CombinedConfig, Reference, combined_reference
+from srm.experiments import files
 from srm.experiments.cli import add_common
+from srm.experiments.files import BANDS
 from srm.experiments.recording import write_recording
+from srm.sysid.plant import PlantModel
 from srm.twin.params import SRMParams, load_params
-
-RRD_NAME = "recording.rrd"
-IDENTIFICATION_NAME = "identification.json"  # written by ``srm identify`` (experiments.identify)
-ESTIMATORS_DIR = "estimators"  # DIR/estimators/<name>.pt, written by ``srm train``
 
 # A short combined reference: steps held 10 s (the paper's 8 s STFT window calls shorter dwells
 # high-omega), then whole sine periods at 1/7 and 1/6 Hz (eq. 4's high band): 56 s (33 s quick).
@@ -175,27 +168,27 @@ def record_run(
 
 # --- srm record ---------------------------------------------------------------------------------
 def plant_model(out_dir: Path, params: SRMParams, *, quick: bool, seed: int) -> PlantModel:
-    """The identified hat M, C, D, R: DIR/identification.json if made from these parameters."""
-    path = out_dir / IDENTIFICATION_NAME
-    if path.exists():
-        data = json.loads(path.read_text())
-        if data.get("meta", {}).get("params_digest") == params.digest():
-            print(f"reusing the plant model of {path}")
-            return PlantModel.from_dict(data["plant"])
-        print(f"{path} was identified from other parameters; identifying again")
+    """The identified hat M, C, D, R of DIR/identification.json, identified here first when the
+    file is missing or was made from other parameters."""
+    if (out_dir / files.IDENTIFICATION).exists():
+        try:
+            plant, _ = files.load_identification(out_dir, params)
+        except ValueError as exc:
+            print(f"{exc}; identifying again")
+        else:
+            print(f"reusing the plant model of {out_dir / files.IDENTIFICATION}")
+            return plant
     from srm.experiments.identify import run_identification
 
     model = run_identification(params, out_dir, quick=quick, seed=seed, progress=False)
-    print(f"wrote {path}")
+    print(f"wrote {out_dir / files.IDENTIFICATION}")
     return model
 
 
-def estimators_for(out_dir: Path, scheme: str, *, params_digest: str) -> dict[str, Estimator]:
+def estimators_for(out_dir: Path, scheme: str, params: SRMParams) -> dict[str, Estimator]:
     """The LSTM estimators a scheme needs, from DIR/estimators/<name>.pt (``srm train``)."""
-    from srm.experiments.track import load_estimators
-
-    needed = {"baseline": (), "multi_modal": ("low_omega", "high_omega")}.get(scheme, (scheme,))
-    return load_estimators(out_dir, params_digest=params_digest, bands=needed)
+    needed = {"baseline": (), "multi_modal": BANDS}.get(scheme, (scheme,))
+    return files.load_estimators(out_dir, params, bands=needed)
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -210,7 +203,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--save",
         default=None,
         metavar="PATH",
-        help=f"where to write the .rrd (default DIR/{RRD_NAME}); headless, as rerun's --save",
+        help=f"where to write the .rrd (default DIR/{files.RECORDING}); headless (rerun --save)",
     )
     parser.add_argument(
         "--spawn", action="store_true", help="also open the rerun viewer (where one exists)"
@@ -224,7 +217,7 @@ def run(args: argparse.Namespace) -> int:
     out_dir = Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)
     # First: a missing or mismatched estimator fails at once.
-    estimators = estimators_for(out_dir, args.scheme, params_digest=params.digest())
+    estimators = estimators_for(out_dir, args.scheme, params)
     model = plant_model(out_dir, params, quick=args.quick, seed=args.seed)
     twin = Twin(params=params, seed=args.seed)
     plant = RecordingPlant(twin)
@@ -239,7 +232,7 @@ def run(args: argparse.Namespace) -> int:
     )
     result = run_closed_loop(plant, controller, reference)
     path = record_run(
-        Path(args.save) if args.save else out_dir / RRD_NAME,
+        Path(args.save) if args.save else out_dir / files.RECORDING,
         model=twin.model,
         result=result,
         history=plant.history(),

@@ -14,14 +14,14 @@ import time
 from pathlib import Path
 from typing import Any
 
+from srm.experiments import files
 from srm.experiments.cli import add_common
 from srm.twin.atomic import atomic_write_json
 from srm.twin.params import SRMParams, load_params
 
-MANIFEST = "manifest.json"
 STAGE_OUTPUTS = {
-    "identify": ("identification.json", "fig2_hysteresis_loop.png"),
-    "train": ("training.json", "estimators/low_omega.pt", "estimators/high_omega.pt"),
+    "identify": (files.IDENTIFICATION, files.FIG_LOOP),
+    "train": (files.TRAINING, *(f"{files.ESTIMATORS_DIR}/{band}.pt" for band in files.BANDS)),
 }
 
 
@@ -31,7 +31,7 @@ def stage_key(name: str, inputs: dict[str, Any]) -> str:
 
 
 def load_manifest(out: Path) -> dict[str, Any]:
-    path = out / MANIFEST
+    path = out / files.MANIFEST
     if not path.exists():
         return {}
     try:
@@ -67,15 +67,15 @@ def run_reproduce(
     key = stage_key("identify", base)
     t0 = time.perf_counter()
     if reusable(out, manifest, "identify", key):
-        print(f"identify: reusing {out / 'identification.json'}")
+        print(f"identify: reusing {out / files.IDENTIFICATION}")
     else:
         # Forget the old entry first: a stage that fails half way must not look reusable.
         manifest.pop("identify", None)
         manifest.pop("train", None)
-        atomic_write_json(out / MANIFEST, manifest)
+        atomic_write_json(out / files.MANIFEST, manifest)
         run_identification(params, out, quick=quick, seed=seed)
         manifest["identify"] = {"key": key}
-        atomic_write_json(out / MANIFEST, manifest)
+        atomic_write_json(out / files.MANIFEST, manifest)
     timings["identify_s"] = time.perf_counter() - t0
 
     key = stage_key("train", {**base, "upstream": manifest["identify"]["key"]})
@@ -84,19 +84,19 @@ def run_reproduce(
         print(f"train: reusing {out / 'estimators'}")
     else:
         manifest.pop("train", None)
-        atomic_write_json(out / MANIFEST, manifest)
+        atomic_write_json(out / files.MANIFEST, manifest)
         run_training(
-            params, out, identification=out / "identification.json", quick=quick, seed=seed
+            params, out, identification=out / files.IDENTIFICATION, quick=quick, seed=seed
         )
         manifest["train"] = {"key": key}
-        atomic_write_json(out / MANIFEST, manifest)
+        atomic_write_json(out / files.MANIFEST, manifest)
     timings["train_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
     results = run_tracking(params, out, quick=quick, seed=seed)
     timings["track_s"] = time.perf_counter() - t0
     manifest["timings"] = timings
-    atomic_write_json(out / MANIFEST, manifest)
+    atomic_write_json(out / files.MANIFEST, manifest)
     return results
 
 

@@ -16,13 +16,15 @@ from typing import Any
 
 import numpy as np
 from srm.control.baseline import BaselineGains
-from srm.control.closed_loop import ClosedLoopResult, TwinPlant, make_controller, run_closed_loop
-from srm.control.estimators import Estimator, LearnedEstimator
-from srm.control.plant_model import PlantModel
+from srm.control.controller import make_controller
+from srm.control.estimators import Estimator
+from srm.control.loop import ClosedLoopResult, run_closed_loop
+from srm.control.plants import TwinPlant
 from srm.control.references import CombinedConfig, Reference, combined_reference
+from srm.experiments import files
 from srm.experiments.cli import add_common
-from srm.experiments.identify import load_identification
 from srm.learn.dataset import nrmse
+from srm.sysid.plant import PlantModel
 from srm.twin.atomic import atomic_write_json, atomic_write_text
 from srm.twin.params import SRMParams, load_params
 from srm.twin.twin import Twin
@@ -72,28 +74,6 @@ class TrackConfig:
         else:
             cfg = CombinedConfig()
         return combined_reference(cfg, rate=self.control_rate)
-
-
-def load_estimators(
-    out_dir: Path, *, params_digest: str, bands: tuple[str, ...] = ("low_omega", "high_omega")
-) -> dict[str, Estimator]:
-    """The trained estimators of DIR, refused if they were trained on other parameters."""
-    from srm.learn.estimator import StreamingEstimator, load_checkpoint
-
-    est_dir = Path(out_dir) / "estimators"
-    out = {}
-    for band in bands:
-        path = est_dir / f"{band}.pt"
-        if not path.exists():
-            raise FileNotFoundError(f"{path} is missing: run `srm train --out {out_dir}` first")
-        ckpt = load_checkpoint(path)
-        if ckpt.params_digest != params_digest:
-            raise ValueError(
-                f"{path} was trained on parameters {ckpt.params_digest}, not the given ones "
-                f"({params_digest}): pass the same --params, or retrain with `srm train`"
-            )
-        out[band] = LearnedEstimator(StreamingEstimator(ckpt.model), name=band)
-    return out
 
 
 def run_scheme(
@@ -240,13 +220,13 @@ def run_tracking(
 
     t0 = time.perf_counter()
     out_dir = Path(out_dir)
-    plant, centre = load_identification(out_dir / "identification.json", params)
+    plant, centre = files.load_identification(out_dir, params)
     # The loop runs at the sensor rate: the plant was identified and the LSTMs trained at it
     # (another rate is another parameter file, run through the whole pipeline).
     rate = params.sensor.rate
     cfg = TrackConfig(control_rate=rate, quick=quick, seed=seed)
     reference = cfg.reference()
-    estimators = load_estimators(out_dir, params_digest=params.digest())
+    estimators = files.load_estimators(out_dir, params)
     from srm.experiments.record import RecordingPlant, record_run
 
     runs: dict[str, dict[str, ClosedLoopResult]] = {}
@@ -301,14 +281,14 @@ def run_tracking(
     }
     results["config"]["wall_s"] = time.perf_counter() - t0
     # The tables first: a figure or the recording failing later leaves them complete.
-    atomic_write_json(out_dir / "results.json", _finite(results))
+    atomic_write_json(out_dir / files.RESULTS_JSON, _finite(results))
     md = results_markdown(results)
-    atomic_write_text(out_dir / "results.md", md)
+    atomic_write_text(out_dir / files.RESULTS_MD, md)
     figures.tracking_figures(out_dir, runs, reference, centre)
     if recorded is not None:
         result, loop_plant = recorded
         record_run(
-            out_dir / "recording.rrd",
+            out_dir / files.RECORDING,
             model=loop_plant.twin.model,
             result=result,
             history=loop_plant.history(),

@@ -22,8 +22,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from srm.experiments import files
 from srm.experiments.cli import add_common
-from srm.experiments.identify import load_identification, run_identification
+from srm.experiments.identify import run_identification
 from srm.learn.dataset import (
     BANDS,
     Dataset,
@@ -75,7 +76,6 @@ QUICK = Profile(
     warmup=50,
     lr=2e-2,
 )
-FEATURES = ("x1", "x2")  # Table I
 EQ5_FORM = "filtered"  # learn.dataset.reconstruct_hysteresis: the printed form rings at 25 Hz
 # Samples; the paper's 10 (0.4 s at 25 Hz) smooths each eq. 3 step over 0.4 s. Chosen once on the
 # default twin's training runs by NRMSE(z*, z_true_rel), filtered form, windows 2..14: steps
@@ -143,8 +143,8 @@ def run_training(
     t_start = time.perf_counter()
     if identification is None:
         run_identification(params, out, quick=quick, seed=seed)
-        identification = out / "identification.json"
-    plant, centre = load_identification(identification, params)
+        identification = out / files.IDENTIFICATION
+    plant, centre = files.load_identification(out, params, path=identification)
     plant_source = str(identification)
 
     data: dict[str, Dataset] = {}
@@ -163,10 +163,10 @@ def run_training(
             seed=seed,
             progress=progress,
         )
-        save_dataset(data[band], out / "data" / band)
+        save_dataset(data[band], out / files.DATA_DIR / band)
     data_wall = time.perf_counter() - t0
 
-    config = EstimatorConfig(features=FEATURES)
+    config = EstimatorConfig()  # Table I
     train_cfg = TrainConfig(
         epochs=prof.epochs,
         batch_size=prof.batch_size,
@@ -284,7 +284,7 @@ def run_training(
             "nrmse_vs_true_z_rel": validation[band]["vs_z_true_rel"],
         }
         ckpt = save_checkpoint(
-            out / "estimators" / f"{band}.pt",
+            files.checkpoint_path(out, band),
             model,
             band=band,
             train_config=train_cfg.to_dict(),
@@ -292,7 +292,9 @@ def run_training(
             params_digest=params.digest(),
         )
         png = plot_loss(
-            losses, out / "estimators" / f"{band}_loss.png", title=f"{band} ({BANDS[band]} data)"
+            losses,
+            out / files.ESTIMATORS_DIR / f"{band}_loss.png",
+            title=f"{band} ({BANDS[band]} data)",
         )
         report["estimators"][band] = {
             **metrics,
@@ -306,7 +308,7 @@ def run_training(
             others = [report["estimators"][b]["validation"][band][ref] for b in BANDS]
             report["estimators"][band][key] = bool(own <= min(others))
     report["wall_time_s"]["total"] = time.perf_counter() - t_start
-    atomic_write_json(out / "training.json", report)
+    atomic_write_json(out / files.TRAINING, report)
     return report
 
 
@@ -340,5 +342,5 @@ def run(args: argparse.Namespace) -> int:
         )
     for band, value in report["nrmse_z_star_vs_z_true"].items():
         print(f"{band} data: NRMSE(z*, z_true) = {value:.3f}")
-    print(f"wrote {out / 'training.json'}, {out / 'estimators'}, {out / 'data'}")
+    print(f"wrote {out / files.TRAINING}, {out / files.ESTIMATORS_DIR}, {out / files.DATA_DIR}")
     return 0

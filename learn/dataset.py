@@ -1,35 +1,15 @@
 """Training data for the estimators (paper III.B): open-loop runs of the twin, eq. 5 targets, files.
 
-Each run drives a fresh twin open loop with one excitation (eq. 3 steps for the low-omega band, eq.
-4 sines for the high-omega band) at the sensor rate and records what a lab records (t, the command
-A, tau = gamma A, the sensor's x1 and x2) plus the twin's true hysteresis moment z_true, which is
-stored for evaluation only. The training target z* is reconstructed from the lab signals and an
-identified ``PlantModel`` by eq. 5.
+A run drives a fresh twin open loop with one excitation (eq. 3 steps: low-omega band; eq. 4 sines:
+high-omega band) at the sensor rate and records what a lab records (the command A, tau = gamma A,
+the sensor's x1, x2). Row k holds the measurement at t_k = k / rate and the command held over
+[t_k, t_{k+1}); the state at t_k was driven by tau_{k-1}, so eq. 5 and the "tau" feature use the
+moment applied over the previous sample (0 at k = 0).
 
-Sample alignment: row k holds the measurement at t_k = k / rate and the command A_k that is then
-held over [t_k, t_{k+1}) (eq. 3's zero-order hold), tau_k = gamma A_k. The state measured at t_k
-was driven by the moment held over [t_{k-1}, t_k), so eq. 5 at t_k uses tau_{k-1} = gamma A_{k-1}
-(0 at k = 0), the same "applied" moment a controller knows at sample k (the "tau" feature).
-
-Eq. 5 comes in two forms (``reconstruct_hysteresis``): "paper", as printed, and "filtered", with
-every term seen through the derivative's own moving-average window, which ``srm train`` uses. At
-25 Hz the rod's first mode (about 5 Hz) rings after each eq. 3 step; the printed form leaves hat K
-times that ringing in z* (NRMSE 3.75 against z_true_rel on the default step data), the filtered
-form does not (0.37 with ``srm train``'s 8-sample window; most of what is left is the window's
-smoothing of each step's own change of z).
-
-Two evaluation-only truths are stored: z_true, the twin's hysteresis moment of eq. 1b, and
-z_true_rel = z_true - z_c(x1), the same moment less its branch-centred part z_c (``BranchCentre``).
-A static identification of R puts z_c into hat R, since no static map tells it from the rod's
-elasticity, so z* (and any estimator trained on it) can only approach z_true_rel; z_true_rel is
-also what eq. 6b's hat z has to supply next to hat R.
-
-``transient_mask`` marks the first samples after each redraw of A0 (the ringing and the regulator
-lag), for reports on the settled samples and for training on the printed form's z*.
-
-Normalisation (paper: "the z* sequences are normalized"): features are z-scored with the mean and
-standard deviation of the training runs (stored with the data and copied into each checkpoint);
-the response is scaled by Table I's 1e4 (z in N m is 1e-4..1e-3 here, so 1e4 z is of order one).
+The target z* is eq. 5 on those signals with an identified plant (``reconstruct_hysteresis``).
+Two truths are stored for evaluation only: z_true (eq. 1b) and z_true_rel = z_true - z_c(x1), less
+the branch-centred part z_c (``BranchCentre``) that a static identification puts into hat R.
+Features are z-scored with the training runs' statistics; the response is scaled by Table I's 1e4.
 """
 
 from __future__ import annotations
@@ -49,13 +29,15 @@ FORMAT = "srm-lstm-dataset/1"
 BANDS = {"low_omega": "step", "high_omega": "sine"}  # band -> excitation (paper IV.B)
 _BAND_INDEX = {"low_omega": 0, "high_omega": 1}  # mixed into the seeds so bands are independent
 RUN_ARRAYS = ("command", "tau", "x1", "x2", "z_star", "z_true", "z_true_rel", "tau_true")
-FEATURE_NAMES = ("x1", "x2", "tau")  # tau as a feature: the moment applied over the last sample
+# What an estimator may read, in SI units: x1 (rad), x2 (rad/s), tau (N m, the moment applied
+# over the previous sample).
+FEATURES = ("x1", "x2", "tau")
 TRUTH_ARRAYS = ("x1", "x2", "x1_true", "z_true", "tau_true")  # recorded per sample
 MA_WINDOW = 10  # samples; paper III.B: moving-average window of the filtered differentiation
 
 
 class Plant(Protocol):
-    """What eq. 5 needs: hat M, hat C, hat D, hat R (``srm.control.plant_model.PlantModel``)."""
+    """What eq. 5 needs: hat M, hat C, hat D, hat R (an identified ``PlantModel``)."""
 
     def M(self, x1: np.ndarray) -> np.ndarray: ...
     def C(self, x1: np.ndarray, x2: np.ndarray) -> np.ndarray: ...
@@ -124,11 +106,9 @@ def reconstruct_hysteresis(
 
     ``form`` "paper": the other terms as sampled (eq. 5 as printed). "filtered": the other terms
     through ``window_mean``, the mean over the span the derivative averages over, so every term
-    of the balance is seen through one filter and z* estimates the span mean of z. (For tau the
-    trapezoid rule treats the held moment tau_(k-1) as a sampled signal, which it nearly is: the
-    regulators' 20 ms lag smooths each step over about half a sample. The exact mean of an ideal
-    zero-order hold did worse on the twin's step data, NRMSE 1.01 against 0.50 at 10 samples.)
-    At 25 Hz this matters: after a step the rod's first mode (about 5 Hz) rings, the moving-average
+    of the balance is seen through one filter and z* estimates the span mean of z (the trapezoid
+    rule treats the held tau_(k-1) as sampled: the regulator lag smooths each step over about
+    half a sample). At 25 Hz this matters: after a step the rod's first mode (about 5 Hz) rings, the moving-average
     derivative removes the ringing from hat M hat x2' but hat R(x1) keeps it, and the printed
     form leaves hat K times the ringing in z*, ten times the hysteresis moment on the default twin.
     """
@@ -380,7 +360,7 @@ class Dataset:
             elif name in ("x1", "x2"):
                 cols.append(getattr(self, name))
             else:
-                raise ValueError(f"unknown feature {name!r}; allowed {FEATURE_NAMES}")
+                raise ValueError(f"unknown feature {name!r}; allowed {FEATURES}")
         return np.stack(cols, axis=-1)[list(runs)]
 
     @property
@@ -403,11 +383,11 @@ class Dataset:
         return mask
 
     def _normalisation(self) -> dict[str, Any]:
-        f = self.features(FEATURE_NAMES, self.train_runs).reshape(-1, len(FEATURE_NAMES))
+        f = self.features(FEATURES, self.train_runs).reshape(-1, len(FEATURES))
         std = f.std(axis=0)
         std = np.where(std > 0, std, 1.0)
         return {
-            "features": list(FEATURE_NAMES),
+            "features": list(FEATURES),
             "mean": [float(v) for v in f.mean(axis=0)],
             "std": [float(v) for v in std],
             "response_scale": 1.0e4,  # Table I

@@ -17,10 +17,10 @@ from typing import Any
 
 import numpy as np
 import torch
+from srm.learn.dataset import FEATURES
 from srm.twin.atomic import atomic_write
 from torch import nn
 
-FEATURES = ("x1", "x2", "tau")  # rad, rad/s, N m (tau: the moment applied over the previous sample)
 CHECKPOINT_FORMAT = "srm-lstm-estimator/1"
 
 

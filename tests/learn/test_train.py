@@ -161,8 +161,13 @@ def test_each_estimator_beats_a_constant_on_held_out_runs_of_its_band(trained, b
 def test_each_estimator_is_the_better_one_on_its_own_band(trained):
     """The premise of the multi-modal design (paper IV.B), against z_true_rel."""
     _, report = trained
-    for band in ("low_omega", "high_omega"):
-        assert report["estimators"][band]["best_in_own_band"], band
+    bands = ("low_omega", "high_omega")
+    for band in bands:
+        nrmse = {b: report["estimators"][b]["validation"][band]["vs_z_true_rel"] for b in bands}
+        assert nrmse[band] == min(nrmse.values()), (band, nrmse)
+        assert report["estimators"][band]["best_in_own_band"] == (
+            nrmse[band] == min(nrmse.values())
+        )
 
 
 @pytest.mark.slow
