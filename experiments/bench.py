@@ -7,6 +7,7 @@ within each repeat so that machine load affects both alike. Seeds are fixed.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import platform
 import statistics
@@ -14,9 +15,9 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import mujoco
 import numpy as np
@@ -99,10 +100,99 @@ def bench_step_overhead(params: SRMParams, *, samples: int, repeats: int) -> dic
     return out
 
 
+class Overhead(NamedTuple):
+    """Per-step wall times (us) and their ratios to a bare ``mj_step`` of the same chain."""
+
+    bare_us: float
+    plugin_us: float
+    python_us: float
+    plugin_ratio: float
+    python_ratio: float
+
+
+def measure_overhead(
+    bare: mujoco.MjSpec,
+    type_name: str,
+    joint_names: Sequence[str],
+    rows: np.ndarray,
+    *,
+    nstep: int = 2000,
+    repeat: int = 7,
+) -> Overhead:
+    """Time mj_step without the element, with the native plugin, and with the Python element.
+
+    ``bare``: a spec without the element (left unchanged). Each variant runs ``repeat`` rounds of
+    ``nstep`` steps, interleaved; the best round counts, in the thread's CPU time (least disturbed
+    by other processes).
+    """
+    from srm.twin import plugin
+    from srm.twin.hysteresis import make_element
+
+    if not plugin.load():
+        raise RuntimeError(f"{plugin.PLUGIN_NAME} is not available, nothing to compare")
+    model_bare = bare.compile()
+    with_plugin = bare.copy()
+    plugin.declare_plugin(with_plugin, type_name, joint_names, rows)
+    model_plugin = with_plugin.compile()
+    element = make_element(type_name, np.asarray(rows, dtype=float))
+    qposadr, dofadr = plugin.addresses(model_bare, joint_names)
+
+    def run_bare(m: mujoco.MjModel, d: mujoco.MjData) -> None:
+        for _ in range(nstep):
+            mujoco.mj_step(m, d)
+
+    def run_python(m: mujoco.MjModel, d: mujoco.MjData) -> None:
+        state = element.reset(d.qpos[qposadr])
+        for _ in range(nstep):
+            q = d.qpos[qposadr]
+            element.advance(state, q)
+            d.qfrc_applied[dofadr] = element.compute(state, q, d.qvel[dofadr])
+            mujoco.mj_step(m, d)
+
+    variants = {
+        "bare": (model_bare, run_bare),
+        "plugin": (model_plugin, run_bare),
+        "python": (model_bare, run_python),
+    }
+    best = dict.fromkeys(variants, float("inf"))
+    for _ in range(repeat):
+        for key, (m, run) in variants.items():
+            d = mujoco.MjData(m)
+            start = time.thread_time()
+            run(m, d)
+            best[key] = min(best[key], (time.thread_time() - start) / nstep * 1e6)
+    return Overhead(
+        bare_us=best["bare"],
+        plugin_us=best["plugin"],
+        python_us=best["python"],
+        plugin_ratio=best["plugin"] / best["bare"],
+        python_ratio=best["python"] / best["bare"],
+    )
+
+
+def bench_plugin_overhead(params: SRMParams, *, nstep: int, repeats: int) -> dict[str, float]:
+    """The element alone on the twin's chain: bare mj_step, with the plugin, with Python."""
+    from srm.twin import plugin
+    from srm.twin.mjcf import build_xml
+
+    xml = build_xml(params)
+    declaration = plugin.read_declaration(xml)
+    if declaration is None or not plugin.load():
+        return {}
+    bare = mujoco.MjSpec.from_string(plugin.strip_plugin_xml(xml))
+    result = measure_overhead(bare, *declaration, nstep=nstep, repeat=repeats)
+    return {
+        "element_mj_step_ratio_plugin": result.plugin_ratio,
+        "element_mj_step_ratio_python": result.python_ratio,
+    }
+
+
 def bench_realtime(params: SRMParams, *, seconds: float) -> float:
     """Simulated seconds per wall second of the twin, one thread, under the baseline law at the
     default control rate (the twin's own 1-DoF model stands in for the identified one)."""
-    from srm.control.closed_loop import TwinPlant, make_controller, run_closed_loop
+    from srm.control.controller import make_controller
+    from srm.control.loop import run_closed_loop
+    from srm.control.plants import TwinPlant
     from srm.control.references import sine_reference
 
     twin = Twin(params, seed=0)
@@ -125,10 +215,27 @@ def bench_realtime_open_loop(params: SRMParams, *, seconds: float) -> float:
     return seconds / (time.perf_counter() - t0)
 
 
+def time_controller_step(controller: Any, reference: Any, *, repeats: int = 5) -> float:
+    """Wall time of one ``TrackingController`` step (us, best of ``repeats`` passes over
+    ``reference``), fed the reference plus a 0.01 rad offset as the measurement so that every
+    branch of the law runs."""
+    r1, r2, r3 = reference.r1.tolist(), reference.r2.tolist(), reference.r3.tolist()
+    x1 = [v + 0.01 for v in r1]
+    best = math.inf
+    for _ in range(max(1, repeats)):
+        controller.reset()
+        step = controller.step
+        t0 = time.perf_counter()
+        for k in range(reference.n):
+            step(x1[k], r2[k], r1[k], r2[k], r3[k], 1e-3)
+        best = min(best, (time.perf_counter() - t0) / reference.n)
+    return best * 1e6
+
+
 def bench_controller(params: SRMParams, *, repeats: int) -> dict[str, float]:
     """One multi-modal control step: baseline law, both numpy LSTMs stepping, mode lookup."""
     import torch
-    from srm.control.closed_loop import make_controller, time_controller_step
+    from srm.control.controller import make_controller
     from srm.control.estimators import LearnedEstimator
     from srm.control.references import combined_reference
     from srm.learn.estimator import (
@@ -299,6 +406,10 @@ def run(args: argparse.Namespace) -> int:
         (
             "step overhead",
             lambda: bench_step_overhead(params, samples=20 if quick else 100, repeats=reps),
+        ),
+        (
+            "plugin overhead",
+            lambda: bench_plugin_overhead(params, nstep=500 if quick else 2000, repeats=reps),
         ),
         (
             "realtime",

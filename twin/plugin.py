@@ -36,7 +36,6 @@ import json
 import os
 import re
 import sys
-import time
 import warnings
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
@@ -45,7 +44,10 @@ from xml.sax.saxutils import quoteattr
 
 import mujoco
 import numpy as np
-from srm.twin.hysteresis import make_element
+
+# The module, not its names: the mujoco.plugins entry point imports this module while
+# srm.twin.hysteresis may still be importing mujoco.
+from srm.twin import hysteresis
 from srm.twin.native import build as native_build
 
 PLUGIN_NAME = "srm.hysteresis"
@@ -91,31 +93,34 @@ def is_loaded() -> bool:
 
 
 def load() -> bool:
-    """Build (if needed) and register the plugin; call before compiling a model that uses it.
+    """Register the plugin built at install time; call before compiling a model that uses it.
 
-    Returns True when the plugin is registered. Where it cannot be (no compiler, no mujoco
-    library, a failed build, or ``SRM_NATIVE_PLUGIN=0``) returns False and warns once, so the
-    caller falls back to the Python element. Also the ``mujoco.plugins`` entry point.
+    Returns True when the plugin is registered. Where it cannot be (not built for want of a C
+    compiler at install time, built against another mujoco version or an older source, or
+    ``SRM_NATIVE_PLUGIN=0``) returns False and warns once, so the caller falls back to the Python
+    element. Never compiles anything. Also the ``mujoco.plugins`` entry point.
     """
     if is_loaded():
         return True
     if _state["failure"] is not None:
         return False
+    library = native_build.library_dir() / native_build.library_name()
     if os.environ.get(DISABLE_ENV, "1").strip() == "0":
         reason = f"disabled by {DISABLE_ENV}=0"
     else:
+        reason = native_build.problem(mujoco.__version__)
+    if reason is None:
         try:
-            library = native_build.build()
             mujoco.mj_loadPluginLibrary(str(library))
             if is_loaded():
                 _state["library"] = str(library)
                 return True
-            reason = f"{library} loaded but registered no plugin {PLUGIN_NAME!r}"
-        except (native_build.BuildError, OSError, mujoco.FatalError) as exc:
-            reason = str(exc)
+            reason = f"{library} registered no plugin {PLUGIN_NAME!r} (see MuJoCo's warning)"
+        except (OSError, mujoco.FatalError) as exc:
+            reason = f"{library} does not load: {exc}"
     _state["failure"] = reason
     warnings.warn(
-        f"native hysteresis plugin {PLUGIN_NAME!r} unavailable ({reason}); "
+        f"native hysteresis plugin {PLUGIN_NAME!r} unavailable: {reason}; "
         "falling back to the Python element of twin.hysteresis",
         RuntimeWarning,
         stacklevel=2,
@@ -136,7 +141,7 @@ def unavailable_reason() -> str | None:
 # --- declaring and reading --------------------------------------------------------------------
 def _format_config(type_name: str, joint_names: Sequence[str], rows: np.ndarray) -> dict[str, str]:
     rows = np.asarray(rows, dtype=float)
-    make_element(type_name, rows)  # the Python element's checks, with its messages
+    hysteresis.make_element(type_name, rows)  # the Python element's checks, with its messages
     names = [str(n) for n in joint_names]
     if len(names) != rows.shape[0]:
         raise ValueError(
@@ -165,7 +170,7 @@ def _parse_config(config: dict[str, str]) -> Declaration:
             "expected one row of equal length per joint"
         )
     rows = values.reshape(len(names), -1)
-    make_element(type_name, rows)
+    hysteresis.make_element(type_name, rows)
     return Declaration(type_name, names, rows)
 
 
@@ -433,77 +438,9 @@ def reset_state(model: mujoco.MjModel, data: mujoco.MjData) -> None:
     declaration = read_declaration(model)
     if declaration is None:
         raise ValueError(f"the model declares no {PLUGIN_NAME} instance")
-    element = make_element(declaration.type_name, declaration.rows)
+    element = hysteresis.make_element(declaration.type_name, declaration.rows)
     qposadr, _ = addresses(model, declaration.joint_names)
     state_view(model, data)[...] = element.reset(data.qpos[qposadr])
-
-
-# --- measurement ------------------------------------------------------------------------------
-class Overhead(NamedTuple):
-    """Per-step wall times (us) and their ratios to a bare ``mj_step`` of the same chain."""
-
-    bare_us: float
-    plugin_us: float
-    python_us: float
-    plugin_ratio: float
-    python_ratio: float
-
-
-def measure_overhead(
-    bare: mujoco.MjSpec,
-    type_name: str,
-    joint_names: Sequence[str],
-    rows: np.ndarray,
-    *,
-    nstep: int = 2000,
-    repeat: int = 7,
-) -> Overhead:
-    """Time mj_step without the element, with the plugin, and with the Python element.
-
-    ``bare``: a spec without the element (left unchanged). Each variant runs ``repeat`` rounds of
-    ``nstep`` steps, interleaved; the best round counts, in the thread's CPU time (least disturbed
-    by other processes).
-    """
-    if not load():
-        raise RuntimeError(f"{PLUGIN_NAME} is not available, nothing to compare")
-    model_bare = bare.compile()
-    with_plugin = bare.copy()
-    declare_plugin(with_plugin, type_name, joint_names, rows)
-    model_plugin = with_plugin.compile()
-    element = make_element(type_name, np.asarray(rows, dtype=float))
-    qposadr, dofadr = addresses(model_bare, joint_names)
-
-    def run_bare(m: mujoco.MjModel, d: mujoco.MjData) -> None:
-        for _ in range(nstep):
-            mujoco.mj_step(m, d)
-
-    def run_python(m: mujoco.MjModel, d: mujoco.MjData) -> None:
-        state = element.reset(d.qpos[qposadr])
-        for _ in range(nstep):
-            q = d.qpos[qposadr]
-            element.advance(state, q)
-            d.qfrc_applied[dofadr] = element.compute(state, q, d.qvel[dofadr])
-            mujoco.mj_step(m, d)
-
-    variants = {
-        "bare": (model_bare, run_bare),
-        "plugin": (model_plugin, run_bare),
-        "python": (model_bare, run_python),
-    }
-    best = dict.fromkeys(variants, float("inf"))
-    for _ in range(repeat):
-        for key, (m, run) in variants.items():
-            d = mujoco.MjData(m)
-            start = time.thread_time()
-            run(m, d)
-            best[key] = min(best[key], (time.thread_time() - start) / nstep * 1e6)
-    return Overhead(
-        bare_us=best["bare"],
-        plugin_us=best["plugin"],
-        python_us=best["python"],
-        plugin_ratio=best["plugin"] / best["bare"],
-        python_ratio=best["python"] / best["bare"],
-    )
 
 
 # --- command line -----------------------------------------------------------------------------
@@ -511,10 +448,16 @@ def main(argv: list[str] | None = None) -> int:
     """``python -m srm.twin.plugin build``: print the library; ``view FILE``: open the viewer."""
     parser = argparse.ArgumentParser(prog="python -m srm.twin.plugin", description=main.__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
-    sub.add_parser("build", help="build and load the plugin, print the library path")
+    sub.add_parser("build", help="rebuild the plugin if stale, load it, print the library path")
     view = sub.add_parser("view", help="open the MuJoCo viewer on an MJCF that uses the plugin")
     view.add_argument("mjcf", help="path to the MJCF file, e.g. models/scene.xml")
     args = parser.parse_args(argv)
+    if args.command == "build" and not is_loaded():
+        try:
+            native_build.build()
+        except native_build.BuildError as exc:
+            print(f"{PLUGIN_NAME} not built: {exc}", file=sys.stderr)
+            return 1
     if not load():
         return 1
     if args.command == "build":

@@ -8,7 +8,9 @@ plugin skip, with the reason, where it cannot be built.
 from __future__ import annotations
 
 import copy
+import json
 import os
+import re
 import subprocess
 import sys
 import textwrap
@@ -463,19 +465,149 @@ def test_the_engine_reports_a_bad_configuration(native, config, message):
         spec.compile()
 
 
+BAD_CONFIGS = {
+    "unknown type": ({"type": "preisach"}, "type = 'preisach', expected"),
+    "unknown joint": ({"joints": "hinge_0 nope", "params": TWO_ROWS}, "no joint named 'nope'"),
+    "params count": (
+        {"joints": "hinge_0", "params": "1 0.05 1 1 0.5 0.5 0 0 0.1 0.05"},
+        "10 params per joint, expected 11",
+    ),
+    "uneven rows": ({"joints": "hinge_0 hinge_1", "params": ONE_ROW}, "11 numbers for 2 joints"),
+    "non-numeric": ({"params": "1 0.05 1 1 0.5 x2 0 0 0.1 0.05 0"}, "entry 5 = 'x2' is not a"),
+    "not finite": ({"params": "1 0.05 1 1 0.5 inf 0 0 0.1 0.05 0"}, "expected a finite number"),
+    "threshold": (
+        {"type": "prandtl_ishlinskii", "joints": "hinge_0", "params": "1 0 0.5"},
+        "threshold 0 = 0, expected > 0",
+    ),
+}
+
+
+def _chain_xml(config: dict[str, str]) -> str:
+    spec = chain_spec(2)
+    spec.compile()
+    xml = spec.to_xml()
+    good = plugin.declare_plugin_xml(xml, "bouc_wen", joint_names(2), bouc_wen_rows(2))
+    declared = plugin.read_declaration(good)
+    full = {
+        "type": declared.type_name,
+        "joints": " ".join(declared.joint_names),
+        "params": f"{ONE_ROW} {ONE_ROW}",
+        **config,
+    }
+    for key in plugin.ATTRIBUTES:
+        good = re.sub(rf'(<config key="{key}" value=")[^"]*"', rf'\g<1>{full[key]}"', good)
+    return good
+
+
+@pytest.mark.parametrize("case", BAD_CONFIGS)
+def test_a_bad_configuration_fails_the_xml_compile_cleanly(native, case):
+    config, message = BAD_CONFIGS[case]
+    if case != "unknown joint":  # the Python element rejects the same values
+        with pytest.raises(ValueError):
+            plugin.read_declaration(_chain_xml(config))
+    with pytest.raises(ValueError, match=re.escape(message)) as caught:
+        mujoco.MjModel.from_xml_string(_chain_xml(config))
+    assert f"{plugin.PLUGIN_NAME} instance 0" in str(caught.value)
+    # the process goes on: a good configuration compiles and steps
+    model = mujoco.MjModel.from_xml_string(_chain_xml({}))
+    data = mujoco.MjData(model)
+    mujoco.mj_step(model, data, nstep=10)
+    assert np.all(np.isfinite(data.qpos))
+
+
+def _python_passive(
+    model: mujoco.MjModel, type_name: str, names: list[str], rows: np.ndarray, tau: np.ndarray
+) -> np.ndarray:
+    """qpos after each step of a plugin-free model with the Python element in qfrc_passive."""
+    data = mujoco.MjData(model)
+    element = make_element(type_name, rows)
+    qadr, dadr = plugin.addresses(model, names)
+    state = element.reset(data.qpos[qadr])
+
+    def passive(m: mujoco.MjModel, d: mujoco.MjData) -> None:
+        q = d.qpos[qadr]
+        element.advance(state, q)
+        d.qfrc_passive[dadr] += element.compute(state, q, d.qvel[dadr])
+
+    qs = np.empty((len(tau), model.nq))
+    mujoco.set_mjcb_passive(passive)
+    try:
+        for k in range(len(tau)):
+            data.qfrc_applied[:] = tau[k]
+            mujoco.mj_step(model, data)
+            qs[k] = data.qpos
+    finally:
+        mujoco.set_mjcb_passive(None)
+    return qs
+
+
+def test_two_models_in_one_process_each_step_with_their_own_configuration(native):
+    # other joint counts, types and addresses: B's element joints sit behind a slide joint
+    spec_a = chain_spec(3)
+    spec_b = chain_spec(6)
+    base = spec_b.body("base")
+    base.add_joint(name="slider", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, 0, 1], stiffness=[1.0])
+    base.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.01, 0, 0], mass=MASS)
+    cases = {
+        "a": (spec_a, "bouc_wen", joint_names(3), bouc_wen_rows(3)),
+        "b": (spec_b, "prandtl_ishlinskii", joint_names(6)[1:], prandtl_rows(5)),
+    }
+    models, datas, taus, bare = {}, {}, {}, {}
+    for key, (spec, type_name, names, rows) in cases.items():
+        bare[key] = spec.compile()
+        with_plugin = spec.copy()
+        plugin.declare_plugin(with_plugin, type_name, names, rows)
+        models[key] = with_plugin.compile()
+        datas[key] = mujoco.MjData(models[key])
+        taus[key] = excitation(1500, models[key].nv)
+    assert models["a"].jnt_qposadr[0] != models["b"].jnt_qposadr[models["b"].joint("hinge_1").id]
+    qs = {key: np.empty((1500, models[key].nq)) for key in cases}
+    for k in range(1500):  # interleaved: neither model's data sees the other's configuration
+        for key in cases:
+            datas[key].qfrc_applied[:] = taus[key][k]
+            mujoco.mj_step(models[key], datas[key])
+            qs[key][k] = datas[key].qpos
+    for key, (_, type_name, names, rows) in cases.items():
+        reference = _python_passive(bare[key], type_name, names, rows, taus[key])
+        assert np.array_equal(qs[key], reference), key
+
+
+def test_batch_on_models_of_other_parameters_uses_each_models_own(native):
+    # mujoco.batch with set_models runs one mjData (nthread=1) on all three models in turn
+    type_name, rows = CASES["prandtl_ishlinskii"]
+    scales = [1.0, 0.5, 2.0]
+    models = [plugin_model(type_name, rows * [[s] + [1.0] * (rows.shape[1] - 1)]) for s in scales]
+    tau = np.stack([excitation(600) for _ in scales])
+    batch = mujoco.batch.Batch(models[0], nsim=len(models), nthread=1)
+    batch.set_models(models)
+    batch.reset()
+    out = batch.rollout(600, control=tau, control_spec=APPLIED, record=("qpos",))
+    for i, model in enumerate(models):
+        assert np.array_equal(out["qpos"][i], run_plugin(model, tau[i])[0]), i
+    assert not np.array_equal(out["qpos"][1], out["qpos"][2])
+
+
 # --- building and falling back ----------------------------------------------------------------
-def test_build_is_cached_and_keyed_on_the_source(native, tmp_path, monkeypatch):
-    first = native_build.build()
-    mtime = first.stat().st_mtime_ns
-    assert native_build.build() == first and first.stat().st_mtime_ns == mtime
-    toolchain = native_build.find_toolchain()
+def test_the_build_is_stamped_and_refused_when_stale(native, tmp_path, monkeypatch):
+    built = native_build.build(tmp_path)
+    assert built == tmp_path / native_build.library_name()
+    mtime = built.stat().st_mtime_ns
+    assert native_build.build(tmp_path) == built and built.stat().st_mtime_ns == mtime
+    stamp = native_build.read_stamp(tmp_path)
+    assert stamp["mujoco"] == mujoco.__version__
+    assert native_build.problem(mujoco.__version__, tmp_path) is None
+    assert "built against mujoco" in native_build.problem("0.0.0", tmp_path)
+    # linked by soname only: nothing points into the (temporary) environment it was built in
+    if sys.platform.startswith("linux"):
+        dynamic = subprocess.run(["readelf", "-d", str(built)], capture_output=True, text=True)
+        if dynamic.returncode == 0:
+            assert "RPATH" not in dynamic.stdout and "RUNPATH" not in dynamic.stdout
+            assert f"[{native_build.mujoco_library().name}]" in dynamic.stdout
     changed = tmp_path / "srm_hysteresis.c"
     changed.write_text(native_build.SOURCE.read_text() + "\n// changed\n")
-    key = native_build.build_key(toolchain)
     monkeypatch.setattr(native_build, "SOURCE", changed)
-    assert native_build.build_key(toolchain) != key
-    rebuilt = native_build.build(cache=tmp_path / "cache")
-    assert rebuilt.is_file() and rebuilt.name != first.name
+    assert "changed after" in native_build.problem(mujoco.__version__, tmp_path)
+    assert "no plugin library" in native_build.problem(mujoco.__version__, tmp_path / "none")
 
 
 def _run_python(code: str, env: dict[str, str]) -> subprocess.CompletedProcess:
@@ -491,7 +623,7 @@ def _run_python(code: str, env: dict[str, str]) -> subprocess.CompletedProcess:
 
 
 def test_without_the_plugin_the_xml_still_serves_the_python_element(tmp_path):
-    # a fresh process with no compiler on PATH and an empty cache: load() falls back, once
+    # a fresh process where no library was built: load() falls back, with one warning
     type_name, rows = CASES["bouc_wen"]
     bare = chain_spec()
     bare.compile()
@@ -517,12 +649,13 @@ def test_without_the_plugin_the_xml_still_serves_the_python_element(tmp_path):
         print("fallback", model.nplugin, decl.type_name, decl.rows.shape)
         print("exact", np.array_equal(decl.rows, np.array({rows.tolist()!r})))
     """
-    env = {"PATH": str(tmp_path), "CC": "", "SRM_NATIVE_CACHE": str(tmp_path / "cache")}
+    # no library in the (empty) library directory, and no compiler: load() must not build
+    env = {"PATH": str(tmp_path), "CC": "", "SRM_NATIVE_DIR": str(tmp_path / "none")}
     result = _run_python(code, env)
     assert result.returncode == 0, result.stderr
     out = result.stdout
     assert "loaded False False" in out
-    assert "warnings 1" in out and "no C compiler found" in out
+    assert "warnings 1" in out and "no plugin library was built" in out and "gcc" in out
     assert "unparsable as declared" in out
     assert "fallback 0 bouc_wen (5, 11)" in out
     assert "exact True" in out
@@ -532,6 +665,38 @@ def test_without_the_plugin_the_xml_still_serves_the_python_element(tmp_path):
         {"SRM_NATIVE_PLUGIN": "0"},
     )
     assert disabled.stdout.startswith("False disabled by SRM_NATIVE_PLUGIN=0"), disabled.stderr
+
+
+def test_the_installed_library_loads_in_a_fresh_process_without_a_compiler(native, tmp_path):
+    # the library built at install time, outside the checkout, with no compiler on PATH
+    code = "import mujoco, srm.twin.plugin as p; print(p.load(), p.library_path())"
+    result = subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=tmp_path,
+        env={**os.environ, "PATH": str(tmp_path), "CC": "/nonexistent"},
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.startswith("True "), result.stdout + result.stderr
+    assert result.stdout.split()[1] == plugin.library_path()
+
+
+def test_a_library_of_another_mujoco_version_is_refused_once(native, tmp_path):
+    directory = tmp_path / "lib"
+    directory.mkdir()
+    name = native_build.library_name()
+    (directory / name).write_bytes(Path(plugin.library_path()).read_bytes())
+    stamp = {**native_build.read_stamp(Path(plugin.library_path()).parent), "mujoco": "3.0.0"}
+    (directory / native_build.STAMP_NAME).write_text(json.dumps(stamp))
+    code = "import mujoco, srm.twin.plugin as p; print(p.load(), p.load(), p.library_path())"
+    result = _run_python(code, {"SRM_NATIVE_DIR": str(directory)})
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == "False False None"
+    assert result.stderr.count("unavailable") == 1, result.stderr
+    assert f"built against mujoco 3.0.0, this is mujoco {mujoco.__version__}" in result.stderr
 
 
 def test_an_installed_entry_point_registers_the_plugin_on_import_mujoco(native, tmp_path):
@@ -557,11 +722,15 @@ def test_an_installed_entry_point_registers_the_plugin_on_import_mujoco(native, 
     assert "nplugin 1" in result.stdout
 
 
-# --- cost (measured, not asserted) ------------------------------------------------------------
+# --- cost (measured by srm bench, not asserted) ----------------------------------------------
 @pytest.mark.parametrize("nlink", [5, 20])
 def test_measure_step_overhead(native, nlink, record_property):
+    from srm.experiments.bench import measure_overhead
+
     type_name, rows = "bouc_wen", bouc_wen_rows(nlink)
-    result = plugin.measure_overhead(chain_spec(nlink), type_name, joint_names(nlink), rows)
+    result = measure_overhead(
+        chain_spec(nlink), type_name, joint_names(nlink), rows, nstep=200, repeat=2
+    )
     print(
         f"{nlink} links: bare {result.bare_us:.2f} us/step, plugin {result.plugin_us:.2f} us "
         f"(ratio {result.plugin_ratio:.3f}), Python element {result.python_us:.2f} us "

@@ -1,17 +1,18 @@
-"""Compile the native hysteresis plugin against the installed mujoco wheel, into a cache directory.
+"""Compile the native hysteresis plugin against a mujoco wheel, and check a built one before use.
 
-The library is named by a digest of everything that shapes it (the C source, the mujoco version and
-library, the compiler and its flags), so a changed source or an upgraded mujoco builds a fresh one
-and an unchanged setup reuses it. Builds go to a temporary file that is renamed into place, so
-concurrent processes never load a half-written library.
+``setup.py`` runs ``build`` at install time (``pip install``), against the mujoco of the build
+environment; the library and a stamp (mujoco version, source digest) go to ``twin/native/_build/``
+(an editable install) or the installed package. ``srm.twin.plugin`` loads that library only when
+``problem`` finds nothing wrong with it: no compiler runs at import or at load.
 
-Command line (used by ``.ci/run``): ``python -m srm.twin.native.build [--force]`` prints the path.
+Explicit rebuild against the mujoco of this environment: ``python -m srm.twin.native.build``.
 """
 
 from __future__ import annotations
 
 import argparse
 import hashlib
+import json
 import os
 import platform
 import shutil
@@ -21,13 +22,12 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-import mujoco
-
 SOURCE = Path(__file__).with_name("srm_hysteresis.c")
-LIBRARY_STEM = "libsrm_hysteresis"
-LOCAL_CACHE = Path(__file__).with_name("_build")
-CACHE_ENV = "SRM_NATIVE_CACHE"  # overrides the cache directory
+LIBRARY_DIR = Path(__file__).with_name("_build")
+LIBRARY_DIR_ENV = "SRM_NATIVE_DIR"  # overrides the directory of the library and its stamp
 COMPILER_ENV = "CC"  # overrides the compiler
+STAMP_NAME = "libsrm_hysteresis.json"
+REBUILD_HINT = "python -m srm.twin.native.build"
 # -ffp-contract=off: no fused multiply-adds, so every operation rounds as numpy's does.
 CFLAGS = ("-O2", "-std=c11", "-fPIC", "-shared", "-ffp-contract=off", "-Wall", "-Wextra")
 
@@ -38,20 +38,29 @@ class BuildError(RuntimeError):
 
 @dataclass(frozen=True)
 class Toolchain:
-    """What a build needs: a C compiler and the wheel's headers and shared library."""
+    """What a build needs: a C compiler and a mujoco wheel's headers, library and version."""
 
     compiler: str
     include_dir: Path
     library: Path
+    mujoco_version: str
 
 
-def _suffix() -> str:
-    return ".dylib" if sys.platform == "darwin" else ".so"
+def library_name() -> str:
+    return "libsrm_hysteresis" + (".dylib" if sys.platform == "darwin" else ".so")
 
 
-def mujoco_library() -> Path:
-    """The shared library of the installed mujoco wheel (``libmujoco.so.*`` on Linux)."""
-    root = Path(mujoco.__file__).parent
+def library_dir() -> Path:
+    """Where the library and its stamp live: ``$SRM_NATIVE_DIR``, else ``_build/`` beside this."""
+    return Path(os.environ[LIBRARY_DIR_ENV]) if os.environ.get(LIBRARY_DIR_ENV) else LIBRARY_DIR
+
+
+def mujoco_library(root: Path | None = None) -> Path:
+    """The shared library of the mujoco wheel at ``root`` (default: the imported one)."""
+    if root is None:
+        import mujoco
+
+        root = Path(mujoco.__file__).parent
     patterns = ("libmujoco*.dylib",) if sys.platform == "darwin" else ("libmujoco.so.*",)
     found = sorted(p for pattern in patterns for p in root.glob(pattern) if p.is_file())
     if not found:
@@ -60,7 +69,7 @@ def mujoco_library() -> Path:
 
 
 def find_toolchain() -> Toolchain:
-    """Locate the compiler (``$CC``, else gcc, cc or clang) and the wheel's headers and library."""
+    """Locate the compiler (``$CC``, else gcc, cc or clang) and the imported mujoco wheel."""
     if sys.platform.startswith("win"):
         raise BuildError("building the plugin is supported on Linux and macOS only")
     candidates = [os.environ[COMPILER_ENV]] if os.environ.get(COMPILER_ENV) else []
@@ -68,63 +77,31 @@ def find_toolchain() -> Toolchain:
     compiler = next((c for c in (shutil.which(c) for c in candidates) if c), None)
     if compiler is None:
         raise BuildError(f"no C compiler found (tried {', '.join(candidates)})")
-    include_dir = Path(mujoco.__file__).parent / "include"
+    try:
+        import mujoco
+    except ImportError as exc:
+        raise BuildError(f"mujoco is not importable: {exc}") from exc
+    root = Path(mujoco.__file__).parent
+    include_dir = root / "include"
     if not (include_dir / "mujoco" / "mjplugin.h").is_file():
         raise BuildError(f"the mujoco wheel has no headers at {include_dir}")
-    return Toolchain(compiler=compiler, include_dir=include_dir, library=mujoco_library())
+    return Toolchain(compiler, include_dir, mujoco_library(root), mujoco.__version__)
 
 
-def _compiler_version(compiler: str) -> str:
-    try:
-        out = subprocess.run(
-            [compiler, "--version"], capture_output=True, text=True, timeout=30, check=False
-        )
-    except (OSError, subprocess.SubprocessError) as exc:
-        raise BuildError(f"the compiler {compiler} does not run: {exc}") from exc
-    return out.stdout.splitlines()[0] if out.stdout else ""
-
-
-def build_key(toolchain: Toolchain) -> str:
-    """Digest of the source, mujoco version and library, compiler and flags (16 hex digits)."""
-    h = hashlib.sha256()
-    h.update(SOURCE.read_bytes())
-    for part in (
-        mujoco.__version__,
-        toolchain.library.name,
-        str(toolchain.library.stat().st_size),
-        _compiler_version(toolchain.compiler),
-        platform.machine(),
-        " ".join(CFLAGS),
-    ):
-        h.update(b"\0" + part.encode())
-    return h.hexdigest()[:16]
-
-
-def _writable(directory: Path) -> bool:
-    try:
-        directory.mkdir(parents=True, exist_ok=True)
-        ignore = directory / ".gitignore"  # a self-ignoring cache, as .pytest_cache does
-        if not ignore.exists():
-            ignore.write_text("# build cache of twin/native/build.py\n*\n")
-    except OSError:
-        return False
-    return os.access(directory, os.W_OK)
-
-
-def cache_dir() -> Path:
-    """Where built libraries go: ``$SRM_NATIVE_CACHE``, else ``twin/native/_build/`` (it ignores
-    itself for git) when writable, else ``$XDG_CACHE_HOME/srm-twin`` (``~/.cache/srm-twin``)."""
-    if os.environ.get(CACHE_ENV):
-        return Path(os.environ[CACHE_ENV])
-    if _writable(LOCAL_CACHE):
-        return LOCAL_CACHE
-    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-    return base / "srm-twin"
+def source_digest() -> str:
+    return hashlib.sha256(SOURCE.read_bytes()).hexdigest()
 
 
 def compile_command(toolchain: Toolchain, output: Path) -> list[str]:
-    """The compiler invocation that builds ``output`` (rpath to the wheel's library directory)."""
-    libdir = toolchain.library.parent
+    """The compiler invocation that builds ``output``.
+
+    Linked by soname, without an rpath: the build's mujoco may live in pip's temporary build
+    environment, and at load the bindings' own libmujoco (same soname) is already in the process.
+    """
+    if sys.platform == "darwin":
+        link = ["-undefined", "dynamic_lookup"]
+    else:
+        link = [f"-L{toolchain.library.parent}", f"-l:{toolchain.library.name}"]
     return [
         toolchain.compiler,
         *CFLAGS,
@@ -132,22 +109,72 @@ def compile_command(toolchain: Toolchain, output: Path) -> list[str]:
         str(SOURCE),
         "-o",
         str(output),
-        str(toolchain.library),
-        f"-Wl,-rpath,{libdir}",
+        *link,
         "-lm",
     ]
 
 
-def build(*, force: bool = False, cache: Path | None = None) -> Path:
-    """Build the plugin library if its cached copy is missing (or ``force``); return its path."""
+def _stamp(toolchain: Toolchain) -> dict[str, str]:
+    return {
+        "mujoco": toolchain.mujoco_version,
+        "mujoco_library": toolchain.library.name,
+        "source_sha256": source_digest(),
+        "compiler": toolchain.compiler,
+        "cflags": " ".join(CFLAGS),
+        "machine": platform.machine(),
+    }
+
+
+def read_stamp(directory: Path | None = None) -> dict[str, str] | None:
+    """The stamp of the library in ``directory`` (default ``library_dir()``), None if absent."""
+    path = (directory or library_dir()) / STAMP_NAME
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def problem(mujoco_version: str, directory: Path | None = None) -> str | None:
+    """Why the built library in ``directory`` must not be loaded with this mujoco, else None."""
+    directory = directory or library_dir()
+    library = directory / library_name()
+    stamp = read_stamp(directory)
+    if not library.is_file() or stamp is None:
+        return (
+            f"no plugin library was built at {library} (a C compiler is needed at install "
+            f'time: install gcc, then `pip install -e ".[dev]"` again or `{REBUILD_HINT}`)'
+        )
+    if stamp.get("mujoco") != mujoco_version:
+        return (
+            f"{library} was built against mujoco {stamp.get('mujoco')}, this is mujoco "
+            f"{mujoco_version} (rebuild: `{REBUILD_HINT}`)"
+        )
+    if SOURCE.is_file() and stamp.get("source_sha256") != source_digest():
+        return f"{SOURCE.name} changed after {library} was built (rebuild: `{REBUILD_HINT}`)"
+    return None
+
+
+def build(directory: Path | None = None, *, force: bool = False) -> Path:
+    """Build the plugin into ``directory`` (default ``library_dir()``) against the imported mujoco,
+    unless an up-to-date build is there (or ``force``); return the library's path.
+
+    The library and its stamp are written to temporary files and renamed into place, so a
+    concurrent process never loads a half-written library.
+    """
     toolchain = find_toolchain()
-    directory = Path(cache) if cache is not None else cache_dir()
-    if not _writable(directory):
-        raise BuildError(f"the cache directory {directory} is not writable")
-    target = directory / f"{LIBRARY_STEM}-{build_key(toolchain)}{_suffix()}"
-    if target.is_file() and not force:
+    directory = Path(directory or library_dir())
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+        ignore = directory / ".gitignore"  # a self-ignoring build directory in a checkout
+        if directory.name == LIBRARY_DIR.name and not ignore.exists():
+            ignore.write_text("# built by twin/native/build.py\n*\n")
+    except OSError as exc:
+        raise BuildError(f"cannot write to {directory}: {exc}") from exc
+    target = directory / library_name()
+    stamp = _stamp(toolchain)
+    if not force and target.is_file() and read_stamp(directory) == stamp:
         return target
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{LIBRARY_STEM}-", suffix=_suffix(), dir=directory)
+    fd, tmp_name = tempfile.mkstemp(prefix=".srm-", suffix=target.suffix, dir=directory)
     os.close(fd)
     tmp = Path(tmp_name)
     try:
@@ -168,19 +195,17 @@ def build(*, force: bool = False, cache: Path | None = None) -> Path:
             )
         tmp.chmod(0o755)
         os.replace(tmp, target)
+        tmp.write_text(json.dumps(stamp, indent=1) + "\n")
+        os.replace(tmp, directory / STAMP_NAME)
     finally:
         tmp.unlink(missing_ok=True)
-    if directory == LOCAL_CACHE:  # one checkout, one source: older builds are stale
-        for stale in directory.glob(f"{LIBRARY_STEM}-*{_suffix()}"):
-            if stale != target:
-                stale.unlink(missing_ok=True)  # a loaded copy stays mapped where it is in use
     return target
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Build (or find) the plugin and print its path; exit status 1 with the reason if it fails."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--force", action="store_true", help="rebuild even if cached")
+    """Rebuild the plugin against this environment's mujoco and print its path (exit 1 if not)."""
+    parser = argparse.ArgumentParser(description=main.__doc__)
+    parser.add_argument("--force", action="store_true", help="rebuild even if up to date")
     args = parser.parse_args(argv)
     try:
         print(build(force=args.force))

@@ -15,6 +15,10 @@
 //   prandtl_ishlinskii  [s_1..s_m, q_prev]
 // q_prev is the joint angle the state was last advanced to.
 //
+// init parses and checks the configuration once (a bad one: mju_warning and -1, so mj_makeData and
+// the model's compilation fail with the message) into mjData.plugin_data; compute, advance and
+// reset only read it, after checking that it was parsed from the model they are called with.
+//
 // Per physics step:
 //   compute (mjPLUGIN_PASSIVE, inside mj_forward): the state advanced to the current qpos, without
 //     storing it, gives the torque -restoring moment, added to qfrc_passive. compute is a pure
@@ -43,20 +47,38 @@ enum { BW_NPARAM = 11 };
 static const char* const kAttributes[] = {"type", "joints", "params"};
 static const char* const kTypeNames[] = {"bouc_wen", "prandtl_ishlinskii"};
 
-// Parsed configuration of one instance (plugin data: derived from the model alone).
+// Parsed configuration of one instance for one model. It also keeps what it was parsed from (the
+// instance's config text, the joints' ids), so that `matches` can tell whether it fits a model.
 typedef struct {
   int type;
   int njoint;
   int nparam;        // parameters per joint
   int nstate;        // state entries per joint
   int nop;           // Prandtl-Ishlinskii stop operators per joint (0 for Bouc-Wen)
+  int* jntid;        // njoint
   int* qposadr;      // njoint
   int* dofadr;       // njoint
   mjtNum* params;    // njoint x nparam
   mjtNum* inv_qy;    // njoint: Bouc-Wen 1 / q_y
   mjtNum* scratch;   // nop: the advanced stop operators of one joint
-  const mjModel* model;  // the model the configuration was parsed from
+  char* attr;        // copy of the instance's config text in mjModel.plugin_attr
+  int nattr;         // its length in bytes
+  char* names;       // the joint names, each NUL-terminated
+  int* nameadr;      // njoint: offsets into names
 } SrmElement;
+
+// mjData.plugin_data of one instance: the elements parsed for the models this mjData has run on.
+// init parses the model the mjData was made for; mujoco.batch may step one mjData on the models
+// of several simulations (Batch.set_models, models of one spec with other parameters), and each
+// such model's element is parsed once, on first use, never taken from another model.
+enum { SRM_MAX_MODELS = 64 };
+typedef struct {
+  SrmElement* elem[SRM_MAX_MODELS];
+  int n;       // elements held
+  int last;    // the one used last (tried first)
+  int evict;   // the next slot to replace once all are held
+  int warned;  // a failed parse outside init was reported
+} SrmInstance;
 
 
 //---------------------------------- configuration -------------------------------------------------
@@ -65,11 +87,15 @@ static void freeElement(SrmElement* e) {
   if (!e) {
     return;
   }
+  free(e->jntid);
   free(e->qposadr);
   free(e->dofadr);
   free(e->params);
   free(e->inv_qy);
   free(e->scratch);
+  free(e->attr);
+  free(e->names);
+  free(e->nameadr);
   free(e);
 }
 
@@ -205,6 +231,24 @@ static int parseSizes(const mjModel* m, int instance, SrmElement* e, mjtNum** va
   return 0;
 }
 
+// The instance's config text in mjModel.plugin_attr: its attribute values, each NUL-terminated.
+static const char* attrSpan(const mjModel* m, int instance, int* len) {
+  const char* start = m->plugin_attr + m->plugin_attradr[instance];
+  const char* limit = m->plugin_attr + m->npluginattr;
+  const char* p = start;
+  int nattr = (int)(sizeof(kAttributes) / sizeof(kAttributes[0]));
+  for (int a = 0; a < nattr && p < limit; a++) {
+    while (p < limit && *p) {
+      p++;
+    }
+    if (p < limit) {
+      p++;
+    }
+  }
+  *len = (int)(p - start);
+  return start;
+}
+
 // Full configuration with joint addresses; returns NULL and writes err on failure.
 static SrmElement* parseElement(const mjModel* m, int instance, char* err) {
   SrmElement* e = (SrmElement*)calloc(1, sizeof(SrmElement));
@@ -218,58 +262,136 @@ static SrmElement* parseElement(const mjModel* m, int instance, char* err) {
     return NULL;
   }
   e->params = values;
+  const char* joints = skipSpace(config(m, instance, "joints"));
+  const char* attr = attrSpan(m, instance, &e->nattr);
+  e->jntid = (int*)malloc(sizeof(int) * e->njoint);
   e->qposadr = (int*)malloc(sizeof(int) * e->njoint);
   e->dofadr = (int*)malloc(sizeof(int) * e->njoint);
   e->inv_qy = (mjtNum*)malloc(sizeof(mjtNum) * e->njoint);
   e->scratch = (mjtNum*)malloc(sizeof(mjtNum) * (e->nop ? e->nop : 1));
-  if (!e->qposadr || !e->dofadr || !e->inv_qy || !e->scratch) {
+  e->attr = (char*)malloc(e->nattr ? e->nattr : 1);
+  e->names = (char*)malloc(strlen(joints) + 1);
+  e->nameadr = (int*)malloc(sizeof(int) * e->njoint);
+  if (!e->jntid || !e->qposadr || !e->dofadr || !e->inv_qy || !e->scratch || !e->attr ||
+      !e->names || !e->nameadr) {
     snprintf(err, SRM_ERRLEN, "out of memory");
     freeElement(e);
     return NULL;
   }
+  memcpy(e->attr, attr, e->nattr);
   for (int j = 0; j < e->njoint; j++) {
     e->inv_qy[j] = e->type == SRM_BOUC_WEN ? 1.0 / e->params[j * e->nparam + 1] : 0;
   }
 
-  const char* s = skipSpace(config(m, instance, "joints"));
-  char name[256];
+  const char* s = joints;
+  char* out = e->names;
   for (int j = 0; j < e->njoint; j++) {
     const char* end = s;
     while (*end && !isspace((unsigned char)*end)) {
       end++;
     }
     size_t len = (size_t)(end - s);
-    if (len >= sizeof(name)) {
-      snprintf(err, SRM_ERRLEN, "joint name %d is longer than %d characters", j,
-               (int)sizeof(name) - 1);
-      freeElement(e);
-      return NULL;
-    }
+    char* name = out;
     memcpy(name, s, len);
     name[len] = '\0';
+    e->nameadr[j] = (int)(name - e->names);
+    out += len + 1;
     int id = mj_name2id(m, mjOBJ_JOINT, name);
     if (id < 0) {
-      snprintf(err, SRM_ERRLEN, "joints: no joint named '%s'", name);
+      snprintf(err, SRM_ERRLEN, "joints: no joint named '%.100s'", name);
       freeElement(e);
       return NULL;
     }
     if (m->jnt_type[id] != mjJNT_HINGE && m->jnt_type[id] != mjJNT_SLIDE) {
-      snprintf(err, SRM_ERRLEN, "joints: '%s' is not a hinge or slide joint", name);
+      snprintf(err, SRM_ERRLEN, "joints: '%.100s' is not a hinge or slide joint", name);
       freeElement(e);
       return NULL;
     }
     for (int k = 0; k < j; k++) {
-      if (e->qposadr[k] == m->jnt_qposadr[id]) {
-        snprintf(err, SRM_ERRLEN, "joints: '%s' is listed twice", name);
+      if (e->jntid[k] == id) {
+        snprintf(err, SRM_ERRLEN, "joints: '%.100s' is listed twice", name);
         freeElement(e);
         return NULL;
       }
     }
+    e->jntid[j] = id;
     e->qposadr[j] = m->jnt_qposadr[id];
     e->dofadr[j] = m->jnt_dofadr[id];
     s = skipSpace(end);
   }
-  e->model = m;
+  if (m->plugin_statenum[instance] != e->njoint * e->nstate) {
+    snprintf(err, SRM_ERRLEN, "plugin state has %d entries, expected %d",
+             m->plugin_statenum[instance], e->njoint * e->nstate);
+    freeElement(e);
+    return NULL;
+  }
+  return e;
+}
+
+// Whether e is what parseElement gives for this instance of m: the same config text, and each
+// named joint the same joint at the same addresses (without parsing anything).
+static int matches(const SrmElement* e, const mjModel* m, int instance) {
+  int nattr;
+  const char* attr = attrSpan(m, instance, &nattr);
+  if (nattr != e->nattr || memcmp(attr, e->attr, nattr)) {
+    return 0;
+  }
+  if (m->plugin_statenum[instance] != e->njoint * e->nstate) {
+    return 0;
+  }
+  for (int j = 0; j < e->njoint; j++) {
+    int id = e->jntid[j];
+    if (id >= m->njnt || m->jnt_qposadr[id] != e->qposadr[j] ||
+        m->jnt_dofadr[id] != e->dofadr[j] ||
+        (m->jnt_type[id] != mjJNT_HINGE && m->jnt_type[id] != mjJNT_SLIDE) ||
+        strcmp(m->names + m->name_jntadr[id], e->names + e->nameadr[j])) {
+      return 0;
+    }
+  }
+  return 1;
+}
+
+static void freeInstance(SrmInstance* in) {
+  if (!in) {
+    return;
+  }
+  for (int i = 0; i < in->n; i++) {
+    freeElement(in->elem[i]);
+  }
+  free(in);
+}
+
+// The element of this instance for model m: the one parsed for m (by init, or on first use for a
+// model mujoco.batch runs on this mjData), else parsed now and kept. NULL where m's config fails.
+static const SrmElement* elementOf(SrmInstance* in, const mjModel* m, int instance) {
+  if (in->n && matches(in->elem[in->last], m, instance)) {
+    return in->elem[in->last];
+  }
+  for (int i = 0; i < in->n; i++) {
+    if (i != in->last && matches(in->elem[i], m, instance)) {
+      in->last = i;
+      return in->elem[i];
+    }
+  }
+  char err[SRM_ERRLEN];
+  SrmElement* e = parseElement(m, instance, err);
+  if (!e) {
+    if (!in->warned) {
+      mju_warning(SRM_PLUGIN_NAME " instance %d: %s", instance, err);
+      in->warned = 1;
+    }
+    return NULL;
+  }
+  int slot = in->n;
+  if (slot == SRM_MAX_MODELS) {
+    slot = in->evict;
+    in->evict = (in->evict + 1) % SRM_MAX_MODELS;
+    freeElement(in->elem[slot]);
+  } else {
+    in->n++;
+  }
+  in->elem[slot] = e;
+  in->last = slot;
   return e;
 }
 
@@ -360,69 +482,66 @@ static int srmNstate(const mjModel* m, int instance) {
   return e.njoint * e.nstate;
 }
 
+// a new SrmInstance holding the element parsed from m; NULL and err written on failure
+static SrmInstance* newInstance(const mjModel* m, int instance, char* err) {
+  SrmInstance* in = (SrmInstance*)calloc(1, sizeof(SrmInstance));
+  if (!in) {
+    snprintf(err, SRM_ERRLEN, "out of memory");
+    return NULL;
+  }
+  in->elem[0] = parseElement(m, instance, err);
+  if (!in->elem[0]) {
+    free(in);
+    return NULL;
+  }
+  in->n = 1;
+  return in;
+}
+
+// the configuration is parsed and checked here, once; a bad one fails mj_makeData (and so the
+// model's compilation) with the message (MuJoCo's plugin API: warn and return -1, never mju_error)
 static int srmInit(const mjModel* m, mjData* d, int instance) {
   char err[SRM_ERRLEN];
-  SrmElement* e = parseElement(m, instance, err);
-  if (!e) {
+  SrmInstance* in = newInstance(m, instance, err);
+  if (!in) {
     mju_warning(SRM_PLUGIN_NAME " instance %d: %s", instance, err);
     return -1;
   }
-  if (m->plugin_statenum[instance] != e->njoint * e->nstate) {
-    mju_warning(SRM_PLUGIN_NAME " instance %d: plugin state has %d entries, expected %d",
-                instance, m->plugin_statenum[instance], e->njoint * e->nstate);
-    freeElement(e);
-    return -1;
-  }
-  d->plugin_data[instance] = (uintptr_t)e;
+  d->plugin_data[instance] = (uintptr_t)in;
   return 0;
 }
 
 static void srmDestroy(mjData* d, int instance) {
-  freeElement((SrmElement*)d->plugin_data[instance]);
+  freeInstance((SrmInstance*)d->plugin_data[instance]);
   d->plugin_data[instance] = 0;
 }
 
 static void srmCopy(mjData* dest, const mjModel* m, const mjData* src, int instance) {
-  // the plugin data depends on the model alone: keep dest's own, or make it
-  (void)src;
-  if (!dest->plugin_data[instance]) {
+  // the plugin data depends on the model alone: keep dest's own, else make it (a pointer equal to
+  // src's is src's, copied with the buffers, and not dest's to keep)
+  uintptr_t own = dest->plugin_data[instance];
+  if (!own || own == src->plugin_data[instance]) {
     char err[SRM_ERRLEN];
-    SrmElement* e = parseElement(m, instance, err);
-    if (!e) {
+    SrmInstance* in = newInstance(m, instance, err);
+    if (!in) {
       mju_warning(SRM_PLUGIN_NAME " instance %d: %s", instance, err);
     }
-    dest->plugin_data[instance] = (uintptr_t)e;
+    dest->plugin_data[instance] = (uintptr_t)in;
   }
-}
-
-// the element of this instance for model m: mujoco.batch may run one mjData on the models of
-// several simulations (Batch.set_models), so the configuration follows the model it is called with
-static SrmElement* elementFor(const mjModel* m, mjData* d, int instance) {
-  SrmElement* e = (SrmElement*)d->plugin_data[instance];
-  if (e && e->model == m) {
-    return e;
-  }
-  char err[SRM_ERRLEN];
-  SrmElement* fresh = parseElement(m, instance, err);
-  if (!fresh) {
-    mju_warning(SRM_PLUGIN_NAME " instance %d: %s", instance, err);
-    return e;
-  }
-  freeElement(e);
-  d->plugin_data[instance] = (uintptr_t)fresh;
-  return fresh;
 }
 
 // virgin state (no hysteretic memory) at the model's reference angles qpos0
 static void srmReset(const mjModel* m, mjtNum* plugin_state, void* plugin_data, int instance) {
-  SrmElement* e = (SrmElement*)plugin_data;
+  const SrmElement* e = NULL;
   SrmElement* own = NULL;
-  if (!e) {
+  if (plugin_data) {
+    e = elementOf((SrmInstance*)plugin_data, m, instance);
+  } else {
     char err[SRM_ERRLEN];
     e = own = parseElement(m, instance, err);
-    if (!e) {
-      return;
-    }
+  }
+  if (!e) {
+    return;
   }
   for (int j = 0; j < e->njoint; j++) {
     mjtNum* st = plugin_state + j * e->nstate;
@@ -439,7 +558,8 @@ static void srmCompute(const mjModel* m, mjData* d, int instance, int capability
   if (!(capability_bit & mjPLUGIN_PASSIVE)) {
     return;
   }
-  const SrmElement* e = elementFor(m, d, instance);
+  SrmInstance* in = (SrmInstance*)d->plugin_data[instance];
+  const SrmElement* e = in ? elementOf(in, m, instance) : NULL;
   if (!e) {
     return;
   }
@@ -466,7 +586,8 @@ static void srmCompute(const mjModel* m, mjData* d, int instance, int capability
 
 // store the state advanced to the integrated qpos
 static void srmAdvance(const mjModel* m, mjData* d, int instance) {
-  const SrmElement* e = elementFor(m, d, instance);
+  SrmInstance* in = (SrmInstance*)d->plugin_data[instance];
+  const SrmElement* e = in ? elementOf(in, m, instance) : NULL;
   if (!e) {
     return;
   }
