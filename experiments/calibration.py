@@ -54,19 +54,17 @@ from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
-from srm.control.calibration import (
-    BRANCHES,
+from srm.sysid.calibration import (
     FIT_PARAMETERS,
-    INPUT_UNITS,
     UNSEPARABLE,
-    SweepProtocol,
     calibrate,
     default_free_parameters,
-    load_static_map,
     simulate_static_map,
     static_map_invariants,
     write_calibration,
 )
+from srm.sysid.measured_map import BRANCHES, INPUT_UNITS, load_static_map
+from srm.sysid.staircase import SweepProtocol
 from srm.twin.atomic import atomic_write, atomic_write_json
 from srm.twin.mjcf import build_model
 from srm.twin.params import DEFAULT_PARAMS_PATH, MODELS_DIR, load_params

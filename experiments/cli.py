@@ -23,6 +23,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     ),
     "record": ("record", "write a rerun recording (.rrd) of the twin under control"),
     "bench": ("bench", "measure speed as ratios side by side (bench.json)"),
+    "calibrate": ("calibrate", "regenerate the synthetic static-map sample (models/data)"),
 }
 
 

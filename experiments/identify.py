@@ -1,35 +1,27 @@
 """``srm identify``: paper II.C on the twin as a black box -> DIR/identification.json and Fig. 2.
 
-The identification sees only commands and the sensor's x1 (``srm.control.identification``). The
-twin's own 1-DoF quantities (``Reduction``) are sampled afterwards into the ``truth`` entry,
-beside the estimates, so a reader sees the identification error; they never feed the estimates.
+The identification sees only commands and the sensor's x1 (``srm.sysid``). The twin's own 1-DoF
+quantities (``Reduction``) are sampled afterwards into the ``truth`` entry, beside the estimates,
+so a reader sees the identification error; they never feed the estimates.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from srm.control.identification import (
-    DecayConfig,
-    Identification,
-    SweepConfig,
-    SweepResult,
-    identify,
-    static_sweep,
-)
-from srm.control.plant_model import PlantModel
+from srm.experiments import files
 from srm.experiments.cli import add_common
 from srm.learn.dataset import BranchCentre
+from srm.sysid.decay import DecayConfig
+from srm.sysid.plant import Identification, PlantModel, identify
+from srm.sysid.staircase import SweepConfig, SweepResult
 from srm.twin.atomic import atomic_write, atomic_write_json
 from srm.twin.params import SRMParams, load_params
 
-JSON_NAME = "identification.json"
-FIG_NAME = "fig2_hysteresis_loop.png"
 QUICK_STEP = 0.05  # bar; --quick: 50 mbar steps instead of the paper's 5 mbar
 TRUTH_POINTS = 101  # samples of the true R(x1), M(x1) over the identified range
 
@@ -77,40 +69,6 @@ def branch_centre_from_log(loop: SweepResult, log: np.ndarray, sweep: SweepConfi
     x_mean = 0.5 * (x1[:n] + np.r_[x1[n:][::-1], x1[top]])
     z_mean = 0.5 * (z[:n] + np.r_[z[n:][::-1], z[top]])
     return BranchCentre(x1=x_mean, z=z_mean)
-
-
-def true_branch_centre(params: SRMParams, *, seed: int, sweep: SweepConfig) -> BranchCentre:
-    """``BranchCentre`` of the loop that ``identify(params, seed=seed, sweep=sweep)`` measures,
-    by replaying its staircase on the same twin (deterministic, so the same path)."""
-    from srm.twin.twin import Twin  # evaluation only
-
-    rec = _TruthRecorder(Twin(params=params, seed=seed))
-    loop = static_sweep(rec, sample_rate=params.sensor.rate, config=sweep)
-    return branch_centre_from_log(loop, np.asarray(rec.log), sweep)
-
-
-def load_identification(path: str | Path, params: SRMParams) -> tuple[PlantModel, BranchCentre]:
-    """hat M, hat C, hat D, hat R and the exact branch centre of an ``srm identify`` JSON made
-    with ``params``; a file without the centre (older runs) gets it recomputed from its seed and
-    sweep, which replay the same staircase."""
-    path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"{path} is missing: run `srm identify --out {path.parent}` first")
-    data = json.loads(path.read_text())
-    if not isinstance(data, dict) or "plant" not in data or "meta" not in data:
-        raise ValueError(f"{path}: not an identification.json written by srm identify")
-    digest = data["meta"].get("params_digest")
-    if digest != params.digest():
-        raise ValueError(
-            f"{path} was identified on parameters {digest}, not the given ones "
-            f"({params.digest()}): pass the same --params, or rerun `srm identify`"
-        )
-    plant = PlantModel.from_dict(data["plant"])
-    centre = data.get("truth", {}).get("branch_centre")
-    if centre is not None:
-        return plant, BranchCentre.from_dict(centre)
-    sweep = SweepConfig(**data["config"]["sweep"])
-    return plant, true_branch_centre(params, seed=int(data["meta"]["seed"]), sweep=sweep)
 
 
 def _truth(
@@ -250,8 +208,8 @@ def run_identification(
             "wall_s": wall,
         },
     }
-    _figure(idn, truth, out_dir / FIG_NAME)
-    atomic_write_json(out_dir / JSON_NAME, result)
+    _figure(idn, truth, out_dir / files.FIG_LOOP)
+    atomic_write_json(out_dir / files.IDENTIFICATION, result)
     return idn.plant
 
 
@@ -269,6 +227,6 @@ def run(args: argparse.Namespace) -> int:
         params, out, quick=args.quick, seed=args.seed, progress=not args.no_progress
     )
     print(f"hat D = {plant.D:.4g} N m s/rad; hat R: c = {plant.restorative.c:.4g} N m")
-    print(f"wrote {out / JSON_NAME}")
-    print(f"wrote {out / FIG_NAME}")
+    print(f"wrote {out / files.IDENTIFICATION}")
+    print(f"wrote {out / files.FIG_LOOP}")
     return 0

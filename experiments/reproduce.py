@@ -85,9 +85,7 @@ def run_reproduce(
     else:
         manifest.pop("train", None)
         atomic_write_json(out / files.MANIFEST, manifest)
-        run_training(
-            params, out, identification=out / files.IDENTIFICATION, quick=quick, seed=seed
-        )
+        run_training(params, out, identification=out / files.IDENTIFICATION, quick=quick, seed=seed)
         manifest["train"] = {"key": key}
         atomic_write_json(out / files.MANIFEST, manifest)
     timings["train_s"] = time.perf_counter() - t0

@@ -108,9 +108,10 @@ def reconstruct_hysteresis(
     through ``window_mean``, the mean over the span the derivative averages over, so every term
     of the balance is seen through one filter and z* estimates the span mean of z (the trapezoid
     rule treats the held tau_(k-1) as sampled: the regulator lag smooths each step over about
-    half a sample). At 25 Hz this matters: after a step the rod's first mode (about 5 Hz) rings, the moving-average
-    derivative removes the ringing from hat M hat x2' but hat R(x1) keeps it, and the printed
-    form leaves hat K times the ringing in z*, ten times the hysteresis moment on the default twin.
+    half a sample). At 25 Hz this matters: after a step the rod's first mode (about 5 Hz) rings,
+    the moving-average derivative removes the ringing from hat M hat x2' but hat R(x1) keeps it,
+    and the printed form leaves hat K times the ringing in z*, ten times the hysteresis moment on
+    the default twin.
     """
     if form not in EQ5_FORMS:
         raise ValueError(f"form must be one of {EQ5_FORMS}, got {form!r}")
@@ -195,7 +196,7 @@ class BranchCentre:
     branches at each moment). The hysteretic element's moment has a single-valued part along that
     centre (inside its yield range it is stiff like a spring), and that part lands in hat R: no
     static map can tell it from the rod's elasticity. ``z_c`` is it, measured on the twin's true
-    state during the identification's own staircase (``true_branch_centre``):
+    state during the identification's own staircase (``srm identify`` writes it):
     at each command, the mean of z_true on the two branches against their mean true x1.
     ``z_true - z_c(x1)`` is then the hysteresis that eq. 5 and the estimators can recover.
 

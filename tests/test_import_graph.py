@@ -1,7 +1,7 @@
 """The import graph is a contract: every import points down the rooms, and no module imports
 itself back through others.
 
-    srm.twin.atomic  <-  srm.twin  <-  srm.sysid  <-  srm.learn  <-  srm.control  <-  srm.experiments
+    srm.twin.atomic <- srm.twin <- srm.sysid <- srm.learn <- srm.control <- srm.experiments
 
 Imports inside functions count too (a lazy import that runs back up is still an edge up).
 """

@@ -10,7 +10,9 @@ import pyarrow as pa
 import pytest
 import rerun as rr
 from rerun.chunk import RrdReader
+from srm.experiments import files
 from srm.experiments.recording import save_recording, write_recording
+from srm.twin.params import load_params
 from srm.twin.twin import Twin
 
 N_SAMPLES = 100  # 4 s of twin data at 25 Hz
@@ -286,9 +288,9 @@ def test_srm_record_refuses_a_scheme_without_its_estimators(tmp_path, capsys):
 
 def test_record_run_of_a_multi_modal_loop_shows_the_classifier_switch(recorded, tmp_path):
     from srm.control.classifier import WINDOW
-    from srm.control.closed_loop import make_controller, run_closed_loop
+    from srm.control.controller import make_controller
     from srm.control.estimators import ZeroEstimator
-    from srm.control.plant_model import PlantModel
+    from srm.control.loop import run_closed_loop
     from srm.experiments.record import RecordingPlant, record_reference, record_run
 
     twin = Twin(seed=3)
@@ -297,7 +299,7 @@ def test_record_run_of_a_multi_modal_loop_shows_the_classifier_switch(recorded, 
     est = {"low_omega": ZeroEstimator(), "high_omega": ZeroEstimator()}
     controller = make_controller(
         "multi_modal",
-        PlantModel.load(recorded / "identification.json"),
+        files.load_identification(recorded, load_params())[0],
         estimators=est,
         reference=ref,
     )

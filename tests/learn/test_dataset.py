@@ -7,7 +7,6 @@ import json
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
-from srm.control.plant_model import PlantModel, RestorativeMap, RodInertia
 from srm.learn.dataset import (
     BranchCentre,
     Dataset,
@@ -18,6 +17,9 @@ from srm.learn.dataset import (
     save_dataset,
     window_mean,
 )
+from srm.sysid.inertia import RodInertia
+from srm.sysid.plant import PlantModel
+from srm.sysid.static_map import RestorativeMap
 
 RATE = 25.0  # Hz
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from srm.control.calibration import (
+from srm.sysid.measured_map import (
     Branch,
     StaticMap,
     StaticMapError,

@@ -8,28 +8,28 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from srm.control.identification import (
-    DecayConfig,
-    IdentificationError,
-    SettleCriterion,
-    SettlingError,
-    SweepConfig,
+from srm.experiments import files
+from srm.sysid.damping import (
     damping_from_decay,
     damping_from_record,
     damping_from_stiffness,
-    estimate_noise,
     fit_envelope_decay,
-    fit_restorative,
+)
+from srm.sysid.decay import DecayConfig, record_free_decay
+from srm.sysid.inertia import RodInertia, nominal_inertia
+from srm.sysid.plant import identify
+from srm.sysid.signals import (
+    IdentificationError,
+    SettleCriterion,
+    SettlingError,
+    estimate_noise,
     floor_reached,
     hold_until_settled,
-    identify,
     noise_at_rest,
-    nominal_inertia,
     oscillation_amplitude,
-    record_free_decay,
-    restorative_slope,
 )
-from srm.control.plant_model import PlantModel, RestorativeMap, RodInertia
+from srm.sysid.staircase import SweepConfig
+from srm.sysid.static_map import RestorativeMap
 from srm.twin.params import load_params
 
 QUICK = SweepConfig(step=0.05)  # 50 mbar: the --quick staircase
@@ -233,7 +233,7 @@ def test_eq2_fit_recovers_piecewise_polynomial_coefficients_within_their_standar
     )
     x = rng.uniform(-1.2, 1.0, 3000)
     noise = 2e-6  # N m
-    fit = fit_restorative(x, truth(x) + noise * rng.standard_normal(x.size))
+    fit = RestorativeMap.fit(x, truth(x) + noise * rng.standard_normal(x.size))
     got = np.r_[fit.map.a, fit.map.b, fit.map.c]
     want = np.r_[truth.a, truth.b, truth.c]
     a_mat = _regressors(x)
@@ -248,7 +248,7 @@ def test_eq2_fit_recovers_piecewise_polynomial_coefficients_within_their_standar
 def test_eq2_fit_needs_points_on_both_sides_of_zero():
     x = np.linspace(-1.0, 0.02, 100)  # only 1 point with x1 > 0
     with pytest.raises(IdentificationError, match="x1 > 0"):
-        fit_restorative(x, 0.01 * x)
+        RestorativeMap.fit(x, 0.01 * x)
 
 
 def test_restorative_slope_is_the_derivative_of_eq2():
@@ -256,7 +256,24 @@ def test_restorative_slope_is_the_derivative_of_eq2():
     for x in (-0.7, -0.1, 0.3):
         h = 1e-6
         numeric = (rmap(x + h) - rmap(x - h)) / (2 * h)
-        assert restorative_slope(rmap, x) == pytest.approx(float(numeric), rel=1e-6)
+        assert rmap.slope(x) == pytest.approx(float(numeric), rel=1e-6)
+
+
+def test_eq2_value_is_bitwise_the_polyval_formula():
+    rng = np.random.default_rng(12)
+    for _ in range(50):
+        a = tuple(rng.normal(size=5) * 10.0 ** rng.uniform(-3, 3))
+        b = tuple(rng.normal(size=5) * 10.0 ** rng.uniform(-3, 3))
+        c = float(rng.normal())
+        rmap = RestorativeMap(a=a, b=b, c=c)
+        x = rng.normal(size=2000) * rng.uniform(0.01, 4.0)
+        x[:3] = (0.0, -0.0, 1e-300)
+        neg = np.polyval([*a[::-1], 0.0], x)
+        pos = np.polyval([*b[::-1], 0.0], x)
+        want = np.where(x <= 0.0, neg, pos) + c
+        np.testing.assert_array_equal(rmap(x), want)
+        np.testing.assert_array_equal(np.array([rmap.at(float(v)) for v in x]), want)
+        assert rmap(float(x[5])) == want[5] and type(rmap(float(x[5]))) is np.float64
 
 
 class FirstOrderPlant:
@@ -396,10 +413,16 @@ def test_hat_r_holds_the_branch_centred_part_of_the_hysteresis(params, with_hyst
     """hat R - R is, up to the gravity-bent shape's departure from the CC arc, the hysteretic
     moment's branch-centred part z_c, read from the truth along the same staircase; and the
     log lines up with the identified loop (the replay is the same path)."""
-    from srm.experiments.identify import true_branch_centre
+    from srm.experiments.identify import _TruthRecorder, branch_centre_from_log
+    from srm.sysid.staircase import static_sweep
+    from srm.twin.twin import Twin
 
     idn, red = with_hysteresis
-    centre = true_branch_centre(params, seed=0, sweep=QUICK)
+    # The identification is deterministic: the same twin and seed replay its staircase.
+    recorder = _TruthRecorder(Twin(params=params, seed=0))
+    loop = static_sweep(recorder, sample_rate=params.sensor.rate, config=QUICK)
+    assert np.array_equal(loop.x1_ascending, idn.sweep.x1_ascending)
+    centre = branch_centre_from_log(loop, np.asarray(recorder.log), QUICK)
     noise = idn.sweep.noise
     # The centre's x1 is the identified x1_mean without the sensor noise (10-sample means).
     assert np.max(np.abs(centre.x1 - idn.sweep.x1_mean)) < 5 * noise / np.sqrt(10)
@@ -433,7 +456,7 @@ def test_srm_identify_quick_writes_json_and_figure(tmp_path):
     assert {"D", "x1", "R", "M", "branch_centre"} <= set(data["truth"])
     loop = data["loop"]
     assert len(loop["x1_ascending"]) == len(loop["x1_descending"]) == len(loop["tau"])
-    plant = PlantModel.load(tmp_path / "identification.json")
+    plant, _ = files.load_identification(tmp_path, load_params())
     assert plant.D == data["damping"]
     assert plant.restorative.c == data["restorative"]["c"]
 

@@ -8,27 +8,21 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from srm.control.calibration import (
+from srm.sysid.calibration import (
     FIT_PARAMETERS,
-    SAMPLE_CSV,
-    SAMPLE_PARAMS,
-    SAMPLE_PROTOCOL,
-    Branch,
-    StaticMap,
-    StaticMapError,
-    SweepProtocol,
     calibrate,
     candidate_params,
-    load_static_map,
-    make_sample,
     simulate_static_map,
 )
+from srm.sysid.measured_map import Branch, StaticMap, StaticMapError, load_static_map
+from srm.sysid.sample import SAMPLE_CSV, SAMPLE_PARAMS, SAMPLE_PROTOCOL, make_sample
+from srm.sysid.staircase import SweepProtocol
 from srm.twin.params import DEFAULT_PARAMS_PATH, load_params, to_dict
 
 REPO = Path(__file__).resolve().parents[2]
 NOTEBOOK = REPO / "experiments" / "calibration.py"
 FAST = SweepProtocol(ramp_rate=0.5, hold=0.4, average=10)  # a short protocol for unit tests
-STALE = "the shipped sample is stale: regenerate it with `python -m srm.control.calibration`"
+STALE = "the shipped sample is stale: regenerate it with `srm calibrate`"
 
 
 def _loop(commands: np.ndarray, kind: str = "command", scale: float = 1.0) -> StaticMap:
@@ -156,7 +150,7 @@ def test_a_moment_beyond_the_regulators_is_refused_before_simulating():
 
 def test_an_identification_record_is_replayed_to_its_sensor_noise(tmp_path):
     """srm identify's loop (jumps, holds until settled) is replayed with its recorded holds."""
-    from srm.control.identification import SweepConfig, static_sweep
+    from srm.sysid.staircase import SweepConfig, static_sweep
     from srm.twin.twin import Twin
 
     params = load_params()
