@@ -91,7 +91,7 @@ def fig7_z_estimates(
     """z_true against each hat z on the test trajectory: what the paper could not measure.
 
     Each scheme's run has its own trajectory and so its own true z: one panel per run, its hat z
-    against its own true z, and (given ``centre``, ``srm.learn.dataset.BranchCentre``) against
+    against its own true z, and (given ``centre``, ``srm.learn.targets.BranchCentre``) against
     z_true_rel = z_true - z_c(x1), the part an estimator trained on eq. 5 can recover.
     """
     fig, axes = plt.subplots(len(runs), 1, figsize=(10, 2.6 * len(runs)), sharex=True)

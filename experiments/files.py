@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from srm.control.estimators import Estimator, LearnedEstimator
-from srm.learn.dataset import BranchCentre
+from srm.learn.targets import BranchCentre
 from srm.sysid.plant import PlantModel
 from srm.twin.params import SRMParams
 

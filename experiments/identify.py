@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 from srm.experiments import files
 from srm.experiments.cli import add_common
-from srm.learn.dataset import BranchCentre
+from srm.learn.targets import BranchCentre
 from srm.sysid.decay import DecayConfig
 from srm.sysid.plant import Identification, PlantModel, identify
 from srm.sysid.staircase import SweepConfig, SweepResult

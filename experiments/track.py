@@ -23,7 +23,7 @@ from srm.control.plants import TwinPlant
 from srm.control.references import CombinedConfig, Reference, combined_reference
 from srm.experiments import files
 from srm.experiments.cli import add_common
-from srm.learn.dataset import nrmse
+from srm.learn.targets import nrmse
 from srm.sysid.plant import PlantModel
 from srm.twin.atomic import atomic_write_json, atomic_write_text
 from srm.twin.params import SRMParams, load_params
@@ -199,7 +199,7 @@ def results_markdown(results: dict[str, Any]) -> str:
 
 
 def estimate_nrmse(z_hat: np.ndarray, z_true: np.ndarray) -> float:
-    """learn.dataset.nrmse of an estimate, NaN where the true z is constant (no hysteresis)."""
+    """srm.learn.targets.nrmse of an estimate, NaN where the true z is constant (no hysteresis)."""
     return nrmse(z_hat, z_true) if np.std(z_true) > 0 else math.nan
 
 

@@ -5,9 +5,9 @@ Writes into DIR: ``data/<band>.npz|.json`` (the data sets), ``estimators/<band>.
 validation NRMSE against z*, z_true and z_true_rel on held-out runs of both bands, epochs, wall
 time; per band: NRMSE(z*, z_true) and the reconstruction's other figures). NRMSE = RMSE /
 std(reference), so the best constant predictor scores 1. z_true_rel is z_true less the part the
-static identification puts into hat R (``srm.learn.dataset.BranchCentre``, from the identification's
-truth), the hysteresis that eq. 5 and the estimators can recover. Without ``--plant``,
-``srm identify`` runs first.
+static identification puts into hat R (``BranchCentre``, from the identification's truth), the
+hysteresis that eq. 5 and the estimators can recover. Without ``--plant``, ``srm identify`` runs
+first.
 """
 
 from __future__ import annotations
@@ -25,15 +25,9 @@ import numpy as np
 from srm.experiments import files
 from srm.experiments.cli import add_common
 from srm.experiments.identify import run_identification
-from srm.learn.dataset import (
-    BANDS,
-    Dataset,
-    generate_dataset,
-    nrmse,
-    reconstruct_hysteresis,
-    save_dataset,
-)
+from srm.learn.dataset import BANDS, Dataset, generate_dataset, save_dataset
 from srm.learn.estimator import EstimatorConfig, Normalisation, save_checkpoint
+from srm.learn.targets import nrmse, reconstruct_hysteresis
 from srm.learn.train import TrainConfig, evaluate, plot_loss, train_estimator
 from srm.twin.atomic import atomic_write_json
 from srm.twin.params import SRMParams, load_params
@@ -76,7 +70,7 @@ QUICK = Profile(
     warmup=50,
     lr=2e-2,
 )
-EQ5_FORM = "filtered"  # learn.dataset.reconstruct_hysteresis: the printed form rings at 25 Hz
+EQ5_FORM = "filtered"  # reconstruct_hysteresis: the printed form rings at 25 Hz
 # Samples; the paper's 10 (0.4 s at 25 Hz) smooths each eq. 3 step over 0.4 s. Chosen once on the
 # default twin's training runs by NRMSE(z*, z_true_rel), filtered form, windows 2..14: steps
 # 1.53 0.61 0.40 0.37 0.49 0.50 0.44, sines 0.064 0.046 0.043 0.043 0.046 0.049 0.052; 8 is best
@@ -216,11 +210,11 @@ def run_training(
             ),
             "z_true_rel": (
                 "z_true - z_c(x1): the true hysteresis moment less its branch-centred part, "
-                "which the static identification puts into hat R (srm.learn.dataset.BranchCentre)"
+                "which the static identification puts into hat R (srm.learn.targets.BranchCentre)"
             ),
             "eq5_form": (
                 f"{EQ5_FORM}, window {EQ5_WINDOW} samples: every term of eq. 5 through the "
-                "derivative's moving-average window (srm.learn.dataset.reconstruct_hysteresis); "
+                "derivative's moving-average window (srm.learn.targets.reconstruct_hysteresis); "
                 "paper_form_*: eq. 5 as printed with the paper's 10-sample window"
             ),
             "validation": f"held-out runs, whole runs from a zero LSTM state, less {prof.warmup}",

@@ -19,8 +19,8 @@ from typing import Any
 
 import numpy as np
 import torch
-from srm.learn.dataset import nrmse
 from srm.learn.estimator import EstimatorConfig, LSTMEstimator, Normalisation
+from srm.learn.targets import nrmse
 from srm.twin.atomic import atomic_write
 
 

@@ -7,14 +7,12 @@ import json
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
-from srm.learn.dataset import (
+from srm.learn.dataset import Dataset, load_dataset, save_dataset
+from srm.learn.targets import (
     BranchCentre,
-    Dataset,
     filtered_derivative,
-    load_dataset,
     nrmse,
     reconstruct_hysteresis,
-    save_dataset,
     window_mean,
 )
 from srm.sysid.inertia import RodInertia

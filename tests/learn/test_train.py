@@ -7,8 +7,9 @@ import json
 import numpy as np
 import pytest
 import torch
-from srm.learn.dataset import load_dataset, nrmse
+from srm.learn.dataset import load_dataset
 from srm.learn.estimator import EstimatorConfig, Normalisation, load_checkpoint
+from srm.learn.targets import nrmse
 from srm.learn.train import TrainConfig, evaluate, plot_loss, train_estimator
 
 RATE = 25.0
@@ -152,7 +153,7 @@ def test_filtered_eq5_resolves_both_bands(trained):
 def test_each_estimator_beats_a_constant_on_held_out_runs_of_its_band(trained, band):
     """Held-out runs of the estimator's own band: NRMSE against the true hysteresis at least 50%
     below the best constant predictor's 1. The truth is z_true_rel, z_true less the part that
-    the static identification puts into hat R (srm.learn.dataset.BranchCentre)."""
+    the static identification puts into hat R (srm.learn.targets.BranchCentre)."""
     _, report = trained
     assert report["estimators"][band]["validation"][band]["vs_z_true_rel"] < 0.5
 

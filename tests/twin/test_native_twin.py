@@ -1,4 +1,4 @@
-"""The twin on the native plugin against the twin on the Python element (issue 9 acceptance)."""
+"""The twin on the native plugin against the twin on the Python element."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The native plugin srm.hysteresis against the Python element, in MuJoCo's own tools (issue 9).
+"""The native plugin srm.hysteresis against the Python element, in MuJoCo's own tools.
 
 Each test builds its own small hinge chain (stiffness, damping, gravity, discrete integrator, 1 ms)
 and drives it with a slow sinusoidal joint torque through qfrc_applied. The tests that need the

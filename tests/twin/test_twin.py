@@ -91,7 +91,7 @@ def test_bad_parameters_name_the_field_and_range(tmp_path, section, key, value, 
 
     data = tomllib.loads(text)
     data[section][key] = value
-    from srm.twin.params import dump_toml, from_dict
+    from srm.twin.params import from_dict
 
     with pytest.raises(ParameterError, match=match):
         from_dict(data)
@@ -100,7 +100,6 @@ def test_bad_parameters_name_the_field_and_range(tmp_path, section, key, value, 
     bad.write_text(_dump(data))
     with pytest.raises(ParameterError, match=match):
         load_params(bad)
-    del dump_toml
 
 
 def _dump(data) -> str:

@@ -1,0 +1,164 @@
+"""Eq. 5 training targets and the truth they are scored against.
+
+z* = tau - hat M(x1) hat x2' - hat C(x1, x2) x2 - hat D x2 - hat R(x1) (paper eq. 5), with hat x2'
+the non-causal moving-average derivative of III.B. ``BranchCentre`` is the part of the twin's
+hysteresis moment that a static identification puts into hat R, so z_true - z_c(x1) is what z*
+and an estimator can recover; the twin alone knows it, and it only scores.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+MA_WINDOW = 10  # samples; paper III.B: moving-average window of the filtered differentiation
+
+
+class Plant(Protocol):
+    """What eq. 5 needs: hat M, hat C, hat D, hat R (an identified ``PlantModel``)."""
+
+    def M(self, x1: np.ndarray) -> np.ndarray: ...
+    def C(self, x1: np.ndarray, x2: np.ndarray) -> np.ndarray: ...
+    @property
+    def D(self) -> float: ...
+    def R(self, x1: np.ndarray) -> np.ndarray: ...
+
+
+def _window(n: int, window: int) -> tuple[np.ndarray, np.ndarray]:
+    """Sample spans [lo, hi] of the centred window at each of n samples, shrunk symmetrically
+    near the ends (to one interval at the very ends)."""
+    if not (isinstance(window, int) and window >= 2 and window % 2 == 0):
+        raise ValueError(f"window must be an even integer >= 2 samples, got {window!r}")
+    if n < 2:
+        raise ValueError(f"need at least 2 samples, got {n}")
+    k = np.arange(n)
+    half = np.minimum(window // 2, np.minimum(k, n - 1 - k))
+    lo = np.where(half > 0, k - half, k)
+    hi = np.where(half > 0, k + half, k)
+    lo[0], hi[0] = 0, 1
+    lo[-1], hi[-1] = n - 2, n - 1
+    return lo, hi
+
+
+def filtered_derivative(x: np.ndarray, *, rate: float, window: int = MA_WINDOW) -> np.ndarray:
+    """Non-causal derivative along the last axis: the centred moving average of ``window`` first
+    differences, (x[k + w/2] - x[k - w/2]) / (w / rate); zero phase. Near the ends the window
+    shrinks symmetrically (to a central difference, and a one-sided one at the very ends)."""
+    x = np.asarray(x, dtype=float)
+    lo, hi = _window(x.shape[-1], window)
+    return (x[..., hi] - x[..., lo]) * rate / (hi - lo)
+
+
+def window_mean(x: np.ndarray, *, window: int = MA_WINDOW) -> np.ndarray:
+    """The mean of x over the same spans as ``filtered_derivative`` (trapezoid rule), along the
+    last axis. ``filtered_derivative`` of x is exactly the span mean of x', so this is the
+    matching zero-phase filter for the other terms of eq. 5."""
+    x = np.asarray(x, dtype=float)
+    lo, hi = _window(x.shape[-1], window)
+    cum = np.zeros(x.shape)
+    cum[..., 1:] = np.cumsum(0.5 * (x[..., 1:] + x[..., :-1]), axis=-1)
+    return (cum[..., hi] - cum[..., lo]) / (hi - lo)
+
+
+EQ5_FORMS = ("filtered", "paper")
+
+
+def reconstruct_hysteresis(
+    x1: np.ndarray,
+    x2: np.ndarray,
+    tau: np.ndarray,
+    plant: Plant,
+    *,
+    rate: float,
+    window: int = MA_WINDOW,
+    form: str = "paper",
+) -> np.ndarray:
+    """Eq. 5: z* = tau - hat M(x1) hat x2' - hat C(x1, x2) x2 - hat D x2 - hat R(x1) (N m).
+
+    x1 (rad), x2 (rad/s), tau (N m): arrays (..., samples) at ``rate`` Hz; hat x2' by
+    ``filtered_derivative`` (the paper's non-causal moving-average differentiation).
+
+    ``form`` "paper": the other terms as sampled (eq. 5 as printed). "filtered": the other terms
+    through ``window_mean``, the mean over the span the derivative averages over, so every term
+    of the balance is seen through one filter and z* estimates the span mean of z (the trapezoid
+    rule treats the held tau_(k-1) as sampled: the regulator lag smooths each step over about
+    half a sample). At 25 Hz this matters: after a step the rod's first mode (about 5 Hz) rings,
+    the moving-average derivative removes the ringing from hat M hat x2' but hat R(x1) keeps it,
+    and the printed form leaves hat K times the ringing in z*, ten times the hysteresis moment on
+    the default twin.
+    """
+    if form not in EQ5_FORMS:
+        raise ValueError(f"form must be one of {EQ5_FORMS}, got {form!r}")
+    x1, x2, tau = (np.asarray(a, dtype=float) for a in (x1, x2, tau))
+    if not x1.shape == x2.shape == tau.shape:
+        raise ValueError(f"x1, x2, tau must share a shape, got {x1.shape}, {x2.shape}, {tau.shape}")
+    acc = filtered_derivative(x2, rate=rate, window=window)
+    rest = tau - plant.C(x1, x2) * x2 - plant.D * x2 - plant.R(x1)
+    if form == "filtered":
+        rest = window_mean(rest, window=window)
+    return rest - plant.M(x1) * acc
+
+
+def nrmse(pred: np.ndarray, ref: np.ndarray) -> float:
+    """RMSE(pred, ref) / std(ref): 1 for the best constant predictor (the mean of ref), 0 exact."""
+    pred, ref = np.asarray(pred, dtype=float).ravel(), np.asarray(ref, dtype=float).ravel()
+    if pred.shape != ref.shape or ref.size < 2:
+        raise ValueError(f"nrmse needs equal shapes of >= 2 samples, got {pred.shape}, {ref.shape}")
+    scale = float(np.std(ref))
+    if scale == 0:
+        raise ValueError("nrmse: the reference is constant (std 0)")
+    return float(np.sqrt(np.mean((pred - ref) ** 2)) / scale)
+
+
+def applied_moment(tau: np.ndarray) -> np.ndarray:
+    """tau_{k-1} along the last axis (0 at k = 0): the moment that acted up to sample k."""
+    tau = np.asarray(tau, dtype=float)
+    out = np.zeros_like(tau)
+    out[..., 1:] = tau[..., :-1]
+    return out
+
+
+@dataclass(frozen=True)
+class BranchCentre:
+    """The branch-centred part of the twin's hysteresis moment, z_c(x1) (N m). Evaluation only.
+
+    Paper II.C.2 identifies hat R from the centre of the quasi-static loop (the mean x1 of the two
+    branches at each moment). The hysteretic element's moment has a single-valued part along that
+    centre (inside its yield range it is stiff like a spring), and that part lands in hat R: no
+    static map can tell it from the rod's elasticity. ``z_c`` is it, measured on the twin's true
+    state during the identification's own staircase (``srm identify`` writes it):
+    at each command, the mean of z_true on the two branches against their mean true x1.
+    ``z_true - z_c(x1)`` is then the hysteresis that eq. 5 and the estimators can recover.
+
+    The loop depends on the path: a slow continuous ramp gives branch centres up to 4.6e-4 N m
+    away from the staircase's on the default twin (the Bouc-Wen element drifts under the small
+    reversals of each step's ringing), so the table must come from hat R's own staircase.
+    """
+
+    x1: np.ndarray  # rad, strictly increasing
+    z: np.ndarray  # N m
+
+    def __post_init__(self) -> None:
+        x1, z = np.asarray(self.x1, float), np.asarray(self.z, float)
+        if x1.ndim != 1 or x1.shape != z.shape or x1.size < 2:
+            raise ValueError(f"BranchCentre needs two equal 1-D tables, got {x1.shape}, {z.shape}")
+        if not np.all(np.diff(x1) > 0):
+            raise ValueError("BranchCentre.x1 must increase strictly")
+        object.__setattr__(self, "x1", x1)
+        object.__setattr__(self, "z", z)
+
+    def to_dict(self) -> dict[str, list[float]]:
+        return {"x1": self.x1.tolist(), "z": self.z.tolist()}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> BranchCentre:
+        try:
+            return cls(x1=np.asarray(data["x1"], float), z=np.asarray(data["z"], float))
+        except (KeyError, TypeError) as exc:
+            raise ValueError(f"not a branch centre table: missing or malformed {exc}") from None
+
+    def __call__(self, x1: np.ndarray) -> np.ndarray:
+        """z_c(x1) (N m); held at the end values beyond the loop (where z has saturated)."""
+        return np.interp(np.asarray(x1, dtype=float), self.x1, self.z)
