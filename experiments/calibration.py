@@ -54,14 +54,12 @@ from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
-from srm.sysid.calibration import (
+from srm.sysid.calibration import calibrate, simulate_static_map, write_calibration
+from srm.sysid.fit_parameters import (
     FIT_PARAMETERS,
     UNSEPARABLE,
-    calibrate,
     default_free_parameters,
-    simulate_static_map,
     static_map_invariants,
-    write_calibration,
 )
 from srm.sysid.measured_map import BRANCHES, INPUT_UNITS, load_static_map
 from srm.sysid.staircase import SweepProtocol

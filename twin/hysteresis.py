@@ -15,7 +15,7 @@ All arrays carry any number of leading batch dimensions: ``qpos`` is ``(..., njo
 ``(..., njoint, nstate)``. The elements are rate independent: they see the joint path, not time.
 
 Per physics step the twin calls ``advance`` and then ``compute`` before ``mujoco.mj_step``; the
-native plugin (issue 9) mirrors exactly this order.
+native plugin mirrors exactly this order.
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 The rod of length L is cut into N segments of length ds = L / N. A bending hinge sits at the
 midpoint of every segment, with a rigid half segment at the clamp and at the tip: this places the
 joints so that the chain is a second-order accurate discretisation of the Euler-Bernoulli beam
-(DESIGN.md, measured facts). Each hinge carries the segment's bending stiffness k = E I / ds
+(README, the twin measured). Each hinge carries the segment's bending stiffness k = E I / ds
 (polynomial in MuJoCo 4: f = a q + b q^2 + c q^3) and its share of the bending damping.
 
 Masses and inertias are set explicitly from the rod (not from geom densities, whose capsule caps

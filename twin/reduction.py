@@ -111,10 +111,6 @@ class Reduction:
         """z_true = J^T (per-joint hysteretic restoring moments) (N m), the z of eq. 1b."""
         return float(self.J @ restoring)
 
-    def actuation_moment(self, qfrc_actuator: np.ndarray) -> float:
-        """tau = J^T (actuator joint torques) (N m)."""
-        return float(self.J @ qfrc_actuator[self.dofs])
-
 
 class Readout:
     """Named accessors over one compiled twin model (dm_control cartpole style).

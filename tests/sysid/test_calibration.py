@@ -8,12 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from srm.sysid.calibration import (
-    FIT_PARAMETERS,
-    calibrate,
-    candidate_params,
-    simulate_static_map,
-)
+from srm.sysid.calibration import calibrate, simulate_static_map
+from srm.sysid.fit_parameters import FIT_PARAMETERS, candidate_params
 from srm.sysid.measured_map import Branch, StaticMap, StaticMapError, load_static_map
 from srm.sysid.sample import SAMPLE_CSV, SAMPLE_PARAMS, SAMPLE_PROTOCOL, make_sample
 from srm.sysid.staircase import SweepProtocol
