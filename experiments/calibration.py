@@ -59,6 +59,7 @@ from srm.sysid.fit_parameters import (
     FIT_PARAMETERS,
     UNSEPARABLE,
     default_free_parameters,
+    scale_together,
     static_map_invariants,
 )
 from srm.sysid.measured_map import BRANCHES, INPUT_UNITS, load_static_map
@@ -130,14 +131,7 @@ free = default_free_parameters(smap.input_kind)
 held = UNSEPARABLE[smap.input_kind]
 factor = 1.2
 m0 = initial.material
-scaled = initial.replace(
-    material={
-        "youngs_modulus": factor * m0.youngs_modulus,
-        "density": factor * m0.density,
-        "damping": factor * m0.damping,
-    },
-    pneumatics={"gain_efficiency": factor * initial.pneumatics.gain_efficiency},
-)
+scaled = scale_together(initial, factor)
 e_only = initial.replace(material={"youngs_modulus": factor * m0.youngs_modulus})
 t0 = time.perf_counter()
 demo = simulate_static_map([initial, scaled, e_only], smap, protocol=PROTOCOL, nthread=NTHREAD)

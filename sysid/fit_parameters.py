@@ -84,6 +84,20 @@ def candidate_params(
     return params
 
 
+def scale_together(params: SRMParams, factor: float) -> SRMParams:
+    """E, the pneumatic gain, the density and the damping all times ``factor``: every force and
+    the inertia scale alike, so the twin moves exactly as before (the degeneracy above)."""
+    m = params.material
+    return params.replace(
+        material={
+            "youngs_modulus": factor * m.youngs_modulus,
+            "density": factor * m.density,
+            "damping": factor * m.damping,
+        },
+        pneumatics={"gain_efficiency": factor * params.pneumatics.gain_efficiency},
+    )
+
+
 def static_map_invariants(params: SRMParams) -> dict[str, float]:
     """What a static map in pressure determines: gamma/EI, mu g/EI and the dimensionless shape."""
     ei = params.bending_stiffness

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from srm.sysid.calibration import calibrate, simulate_static_map
-from srm.sysid.fit_parameters import FIT_PARAMETERS, candidate_params
+from srm.sysid.fit_parameters import FIT_PARAMETERS, candidate_params, scale_together
 from srm.sysid.measured_map import Branch, StaticMap, StaticMapError, load_static_map
 from srm.sysid.sample import SAMPLE_CSV, SAMPLE_PARAMS, SAMPLE_PROTOCOL, make_sample
 from srm.sysid.staircase import SweepProtocol
@@ -77,14 +77,11 @@ def test_scaling_e_gain_density_and_damping_together_leaves_the_loop_unchanged()
     base = load_params()
     f = 1.3
     m = base.material
-    scaled = base.replace(
-        material={
-            "youngs_modulus": f * m.youngs_modulus,
-            "density": f * m.density,
-            "damping": f * m.damping,
-        },
-        pneumatics={"gain_efficiency": f * base.pneumatics.gain_efficiency},
-    )
+    scaled = scale_together(base, f)
+    fields = [("material", n) for n in ("youngs_modulus", "density", "damping")]
+    for section, name in [*fields, ("pneumatics", "gain_efficiency")]:
+        before = getattr(getattr(base, section), name)
+        assert getattr(getattr(scaled, section), name) == pytest.approx(f * before), name
     e_only = base.replace(material={"youngs_modulus": f * m.youngs_modulus})
     smap = _loop(np.linspace(-1.5, 1.5, 7))
     x = simulate_static_map([base, scaled, e_only], smap, protocol=FAST)
