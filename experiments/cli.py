@@ -2,14 +2,26 @@
 
 Every job module defines ``configure(parser)`` (its options) and ``run(args) -> int``. Modules are
 imported only when their subcommand runs, so ``srm --help`` stays fast.
+
+Around every job, ``main`` holds the output directory's lock (one writer per ``--out DIR``, see
+``srm.experiments.lock``), sends MuJoCo's log file to ``DIR/mujoco.log`` (instead of
+``./MUJOCO_LOG.TXT``) and turns SIGTERM into an exception, so that ``finally`` blocks (the training
+worker pool's shutdown, the lock's release) run. Exit status: 2 for an error reported in one line
+(a bad input, a busy DIR, a diverged twin), 130 after Ctrl-C, 143 after SIGTERM.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import shlex
+import signal
 import sys
-from collections.abc import Sequence
+import threading
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from types import FrameType
 
 # subcommand -> (module under experiments/, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -25,6 +37,12 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench": ("bench", "measure speed as ratios side by side (bench.json)"),
     "calibrate": ("calibrate", "regenerate the synthetic static-map sample (models/data)"),
 }
+MUJOCO_LOG = "mujoco.log"  # in DIR: MuJoCo's own log file (its warnings, e.g. on a divergence)
+
+
+class Terminated(BaseException):
+    """SIGTERM arrived. A BaseException, like KeyboardInterrupt, so ``except Exception`` in a job
+    does not swallow it."""
 
 
 def add_common(parser: argparse.ArgumentParser, *, out_default: str | None = None) -> None:
@@ -56,15 +74,92 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+@contextmanager
+def mujoco_log(out_dir: str | Path | None) -> Iterator[None]:
+    """MuJoCo's default log handler writes to ``out_dir/mujoco.log`` (no file when None).
+
+    MuJoCo 4.1's default handler appends every warning to ``MUJOCO_LOG.TXT`` in the working
+    directory and prints it to stderr; ``MjLogConfig`` (mju_setLogConfig) is its supported knob
+    for the file (the legacy ``set_mju_user_warning`` callback is deprecated). Console output
+    stays. The previous configuration comes back afterwards (it is process-global).
+    """
+    import mujoco
+
+    previous = mujoco.MjLogConfig.get()
+    config = mujoco.MjLogConfig.get()
+    if out_dir is None:
+        config.logto_file = False
+        config.logfile = ""  # an empty path disables file logging
+    else:
+        config.logto_file = True
+        config.logfile = str(Path(out_dir).resolve() / MUJOCO_LOG)
+    config.set()
+    try:
+        yield
+    finally:
+        previous.set()
+
+
+def _raise_terminated(signum: int, frame: FrameType | None) -> None:
+    raise Terminated(signum)
+
+
+@contextmanager
+def _sigterm_raises() -> Iterator[None]:
+    # Python's default for SIGTERM is to die on the spot: no finally, no worker shutdown. Only the
+    # main thread may set handlers (main() called from a thread then keeps the default).
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, _raise_terminated)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+@contextmanager
+def _job(args: argparse.Namespace, argv: Sequence[str]) -> Iterator[None]:
+    """The lock on --out DIR (when the job has one) and MuJoCo's log there, for the job's run."""
+    from srm.experiments.lock import output_lock
+
+    out = getattr(args, "out", None)
+    with _sigterm_raises():
+        if out is None:
+            with mujoco_log(None):
+                yield
+            return
+        with output_lock(out, shlex.join(["srm", *argv])), mujoco_log(out):
+            yield
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     command = next((a for a in argv if a in COMMANDS), None)
     parser = build_parser(only=command)
     args = parser.parse_args(argv)
+    from srm.experiments.lock import OutputDirLocked
+
+    name = args.command
     try:
-        return int(_module(args.command).run(args) or 0)
-    except (ValueError, FileNotFoundError) as exc:
-        print(f"srm {args.command}: error: {exc}", file=sys.stderr)
+        with _job(args, argv):
+            return int(_module(name).run(args) or 0)
+    except KeyboardInterrupt:
+        print(f"srm {name}: interrupted", file=sys.stderr)
+        return 130
+    except Terminated:
+        print(f"srm {name}: terminated", file=sys.stderr)
+        return 128 + signal.SIGTERM
+    except (ValueError, FileNotFoundError, OutputDirLocked) as exc:
+        print(f"srm {name}: error: {exc}", file=sys.stderr)
+        return 2
+    except RuntimeError as exc:
+        # Imported here: srm.twin.twin loads MuJoCo, and `srm --help` should not wait for it.
+        from srm.twin.twin import SimulationDiverged
+
+        if not isinstance(exc, SimulationDiverged):
+            raise
+        print(f"srm {name}: error: {exc}", file=sys.stderr)
         return 2
 
 

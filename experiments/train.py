@@ -13,13 +13,18 @@ first.
 from __future__ import annotations
 
 import argparse
+import ctypes
 import multiprocessing
 import os
+import signal
+import sys
+import threading
 import time
+from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from srm.experiments import files
@@ -99,12 +104,90 @@ def _train_job(job: dict[str, Any]) -> dict[str, Any]:
     }
 
 
+_PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+_PARENT_POLL_S = 0.5  # the portable fallback's period: a worker outlives its parent by this much
+
+
+def _watch_parent(parent: int) -> None:
+    while os.getppid() == parent:
+        time.sleep(_PARENT_POLL_S)
+    os._exit(128 + signal.SIGTERM)
+
+
+def _worker_init(parent: int, pdeathsig: bool) -> None:
+    """Runs first in each training worker: die with the parent, leave Ctrl-C to the parent.
+
+    A worker trains for minutes and then blocks forever on its result pipe once the parent is
+    gone, so it must not outlive it, however the parent dies (SIGKILL included). Linux: the
+    kernel sends SIGTERM when the parent exits (PR_SET_PDEATHSIG). Elsewhere, if prctl fails, or
+    when the pool was started outside the main thread (PR_SET_PDEATHSIG fires when the creating
+    *thread* exits, which would kill healthy workers): a daemon thread polls the parent pid.
+    Nothing here touches the training computation.
+    """
+    # Ctrl-C goes to the whole foreground process group; the parent stops the workers itself,
+    # and a KeyboardInterrupt here would only print a second traceback per worker.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    armed = False
+    if pdeathsig and sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            armed = libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0) == 0
+        except (OSError, AttributeError):
+            armed = False
+    if not armed:
+        threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
+    # The parent may have died before prctl armed the signal: then no one will send it.
+    if os.getppid() != parent:
+        os._exit(128 + signal.SIGTERM)
+
+
+def _stop_workers(pool: ProcessPoolExecutor) -> None:
+    """Cancel what has not started and terminate the running workers, now (not after training).
+
+    ProcessPoolExecutor has no public way to kill its workers before Python 3.14
+    (terminate_workers); ``_processes`` is its pid -> Process map.
+    """
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in procs:
+        proc.terminate()
+    for proc in procs:
+        proc.join(timeout=5.0)
+        if proc.is_alive():
+            proc.kill()
+            proc.join(timeout=5.0)
+
+
+_T = TypeVar("_T")
+_R = TypeVar("_R")
+
+
+def run_in_workers(fn: Callable[[_T], _R], items: Sequence[_T]) -> list[_R]:
+    """``[fn(x) for x in items]``, one spawned worker process per item, results in item order.
+
+    The workers die with this process (see ``_worker_init``). On any exception here, Ctrl-C
+    (KeyboardInterrupt) or SIGTERM turned into an exception (``srm`` does that), the workers are
+    terminated before the exception propagates, instead of training on to the end.
+    """
+    ctx = multiprocessing.get_context("spawn")
+    # Workers are spawned on submit, from this thread (Python 3.11+ with "spawn").
+    pdeathsig = threading.current_thread() is threading.main_thread()
+    pool = ProcessPoolExecutor(
+        len(items), mp_context=ctx, initializer=_worker_init, initargs=(os.getpid(), pdeathsig)
+    )
+    try:
+        results = list(pool.map(fn, items))
+    except BaseException:
+        _stop_workers(pool)
+        raise
+    pool.shutdown(wait=True)
+    return results
+
+
 def _run_jobs(jobs: list[dict[str, Any]], *, parallel: bool) -> list[dict[str, Any]]:
     if not parallel:
         return [_train_job(j) for j in jobs]
-    ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(len(jobs), mp_context=ctx) as pool:
-        return list(pool.map(_train_job, jobs))
+    return run_in_workers(_train_job, jobs)
 
 
 def run_training(
