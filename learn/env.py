@@ -27,6 +27,7 @@ from dm_env import specs
 from srm.learn.excitation import EXCITATIONS, sine_segments, step_excitation
 from srm.twin.params import SRMParams, load_params
 from srm.twin.physics import Physics
+from srm.twin.pneumatics import command_value
 from srm.twin.sensors import EMSensor
 
 DEFAULT_TIME_LIMIT = 30.0  # s, one episode
@@ -182,11 +183,14 @@ class TipTracking(base.Task):
 
     def before_step(self, action: Any, physics: Physics) -> None:
         """Hold the signed command A (bar), clipped to the spec; NaN or Inf is an error."""
-        a = np.asarray(action, dtype=np.float64)
+        a = np.asarray(action)
         if a.shape not in ((1,), ()):
             raise ValueError(f"action: expected shape (1,), got {a.shape}")
-        command = float(np.clip(a.reshape(-1)[0], -self.command_limit, self.command_limit))
-        physics.set_command(command)  # raises ValueError for a non-finite command
+        # Checked before the clip, which would turn an infinite action into the limit (and keep a
+        # NaN): a non-finite or non-real action is refused as Twin.step refuses it.
+        value = command_value(a.reshape(-1)[0])
+        command = float(np.clip(value, -self.command_limit, self.command_limit))
+        physics.set_command(command)
 
     def after_step(self, physics: Physics) -> None:
         """Sample the sensor at the end of the control period and move to the next sample."""

@@ -23,6 +23,11 @@ INPUT_KINDS = ("command", "moment")  # bar (signed pressure command A) or N m (g
 INPUT_UNITS = {"command": "bar", "moment": "N m"}
 BRANCHES = ("ascending", "descending")
 MIN_BRANCH_POINTS = 3
+# The longest hold of one point, in samples: 10 minutes at the paper's 25 Hz sensor rate. A
+# quasi-static point settles in seconds (first bending mode 5.4 Hz, damping ratio 0.09: a time
+# constant near 0.3 s); a hold beyond this is a unit mistake, and the fit would replay it for
+# hours (a hold of 1e9 hangs the calibration).
+MAX_HOLD_SAMPLES = 15_000
 
 
 class StaticMapError(ValueError):
@@ -57,10 +62,12 @@ class Branch:
             )
         if self.hold is not None:
             h = np.asarray(self.hold, dtype=float)
-            if h.shape != u.shape or not np.all((h >= 1) & (h == np.round(h))):
+            ok = (h >= 1) & (h <= MAX_HOLD_SAMPLES) & (h == np.round(h))
+            if h.shape != u.shape or not np.all(ok):
                 raise StaticMapError(
-                    f"{self.name} branch: hold must hold one whole number of samples >= 1 per "
-                    f"point ({u.size}), got {np.asarray(self.hold).tolist()[:5]}..."
+                    f"{self.name} branch: hold must hold one whole number of samples in "
+                    f"[1, {MAX_HOLD_SAMPLES}] per point ({u.size}), got "
+                    f"{np.asarray(self.hold).tolist()[:5]}..."
                 )
             object.__setattr__(self, "hold", h.astype(int))
         if u.size < MIN_BRANCH_POINTS:
@@ -178,6 +185,21 @@ def _number(text: str, *, where: str, column: str) -> float:
     return value
 
 
+def _fields(line: str) -> list[str]:
+    rows = list(csv.reader([line]))
+    if len(rows) != 1:
+        raise ValueError("a quoted field is not closed")
+    return rows[0]
+
+
+def _parses(line: str) -> bool:
+    try:
+        _fields(line)
+    except (csv.Error, ValueError):
+        return False
+    return True
+
+
 def read_static_map_csv(path: str | Path) -> StaticMap:
     """Read a loop table: columns ``command`` (bar) or ``moment`` (N m), ``x1`` (rad), ``branch``.
 
@@ -187,9 +209,17 @@ def read_static_map_csv(path: str | Path) -> StaticMap:
     """
     path = Path(path)
     try:
-        text = path.read_text()
+        # utf-8-sig: a byte-order mark, as spreadsheet programs write, is not part of the header
+        text = path.read_text(encoding="utf-8-sig")
     except FileNotFoundError:
         raise StaticMapError(f"static-map file not found: {path}") from None
+    except UnicodeDecodeError as exc:
+        raise StaticMapError(
+            f"{path}: not a UTF-8 text table (undecodable byte {exc.object[exc.start]:#04x} at "
+            f"offset {exc.start}); save the CSV as UTF-8"
+        ) from None
+    except OSError as exc:
+        raise StaticMapError(f"{path}: cannot be read ({exc.strerror or exc})") from None
     lines = [
         (n, line)
         for n, line in enumerate(text.splitlines(), start=1)
@@ -197,7 +227,13 @@ def read_static_map_csv(path: str | Path) -> StaticMap:
     ]
     if not lines:
         raise StaticMapError(f"{path}: no header row and no data (only comments or blank lines)")
-    rows = list(csv.reader([line for _, line in lines]))
+    try:
+        # One reader per line: a quote left open on one line must not swallow the next ones
+        # (the rows would no longer match the line numbers of the messages).
+        rows = [_fields(line) for _, line in lines]
+    except (csv.Error, ValueError) as exc:
+        n = next(n for n, line in lines if not _parses(line))
+        raise StaticMapError(f"{path}, line {n}: not a CSV row ({exc})") from None
     header = [h.strip().lower() for h in rows[0]]
     expected = "columns: branch, x1 (rad), and one of command (bar) or moment (N m)"
     kinds = [k for k in INPUT_KINDS if k in header]
@@ -228,9 +264,10 @@ def read_static_map_csv(path: str | Path) -> StaticMap:
         u = _number(row[i_u], where=where, column=kind)
         x = _number(row[i_x], where=where, column="x1")
         h = _number(row[i_h], where=where, column="hold") if i_h is not None else 1.0
-        if h < 1 or h != round(h):
+        if h < 1 or h > MAX_HOLD_SAMPLES or h != round(h):
             raise StaticMapError(
-                f"{where}: column 'hold' = {row[i_h]!r} is not a whole number >= 1"
+                f"{where}: column 'hold' = {row[i_h]!r} is not a whole number of samples in "
+                f"[1, {MAX_HOLD_SAMPLES}] (10 minutes at 25 Hz)"
             )
         if not blocks or blocks[-1][0] != name:
             if any(b[0] == name for b in blocks):

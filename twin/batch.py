@@ -16,7 +16,7 @@ import mujoco.batch
 import numpy as np
 from srm.twin.mjcf import compile_twin
 from srm.twin.params import SRMParams, load_params
-from srm.twin.pneumatics import command_to_pressures
+from srm.twin.pneumatics import command_to_pressures, command_value
 from srm.twin.reduction import Readout
 from srm.twin.sensors import EMSensor
 from srm.twin.twin import SimulationDiverged
@@ -145,12 +145,22 @@ class BatchTwin:
 
     def step(self, commands: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Hold commands (nsim,) bar for one sensor period; returns the sensors' (x1, x2)."""
-        commands = np.asarray(commands, dtype=float)
-        if commands.shape != (self.nsim,):
-            raise ValueError(f"expected commands of shape ({self.nsim},), got {commands.shape}")
+        # Every command is checked (a real number, finite: pneumatics.command_value) before any
+        # simulation's control is set, so a refused call leaves the batch as it was. An object
+        # array keeps the caller's elements: np.asarray(..., float) would turn "1.5" and True
+        # into numbers.
+        raw = commands if isinstance(commands, np.ndarray) else np.asarray(commands, dtype=object)
+        if raw.shape != (self.nsim,):
+            raise ValueError(f"expected commands of shape ({self.nsim},), got {raw.shape}")
+        for i, a in enumerate(raw):
+            try:
+                command_value(a)
+            except (TypeError, ValueError) as exc:
+                raise type(exc)(f"commands[{i}]: {exc}") from None
         pmax = [p.pneumatics.pressure_max for p in self.params]
-        for i, a in enumerate(commands):
-            pressures, self.saturated[i] = command_to_pressures(a, pressure_max=pmax[i])
+        out = [command_to_pressures(a, pressure_max=pmax[i]) for i, a in enumerate(raw)]
+        for i, (pressures, saturated) in enumerate(out):
+            self.saturated[i] = saturated
             self.ctrl[i, self._act_ids] = pressures
         dofs = self.dofs
         if self.native:

@@ -20,12 +20,17 @@ native plugin mirrors exactly this order.
 
 from __future__ import annotations
 
+import sys
 from abc import ABC, abstractmethod
 from typing import ClassVar
 
 import mujoco
 import numpy as np
 from srm.twin.params import SRMParams
+
+# The smallest normal double (C's DBL_MIN). A subnormal yield rotation has no finite inverse in
+# every rounding (1 / 1e-320 overflows), so q_y below it is refused, here and in the C plugin.
+MIN_NORMAL = sys.float_info.min
 
 _REGISTRY: dict[str, type[HysteresisElement]] = {}
 
@@ -55,7 +60,17 @@ class HysteresisElement(ABC):
                 f"{self.nparam(params)}), got {params.shape}"
             )
         if not np.all(np.isfinite(params)):
-            raise ValueError(f"{self.type_name}: parameters must be finite")
+            where = _first(~np.isfinite(params))
+            raise ValueError(
+                f"{self.type_name}: parameters must be finite, got {float(params[where])!r} at "
+                f"{_position(where[:-1])} entry {where[-1]}"
+            )
+        if np.any(params[..., 0] < 0):
+            where = _first(params[..., 0] < 0)
+            raise ValueError(
+                f"{self.type_name}: {_position(where)} has k_h = {float(params[..., 0][where])!r}, "
+                "expected k_h >= 0 (a negative stiffness feeds energy in)"
+            )
         # (njoint, nparam) for one simulation, or (nsim, njoint, nparam) for a batch whose
         # simulations differ; the columns are kept as contiguous arrays for the hot loop.
         self.params = params
@@ -118,6 +133,18 @@ class BoucWen(HysteresisElement):
     def __init__(self, params: np.ndarray) -> None:
         super().__init__(params)
         _, q_y, _, n, *betas = self.cols
+        # The C plugin (twin/native/srm_hysteresis.c, parseSizes) enforces the same two rules.
+        if np.any(~(q_y >= MIN_NORMAL)):
+            where = _first(~(q_y >= MIN_NORMAL))
+            raise ValueError(
+                f"bouc_wen: {_position(where)} has q_y = {float(q_y[where])!r}, expected a normal "
+                f"positive yield rotation q_y >= {MIN_NORMAL!r} rad"
+            )
+        if np.any(~(n > 0)):
+            where = _first(~(n > 0))
+            raise ValueError(
+                f"bouc_wen: {_position(where)} has n = {float(n[where])!r}, expected n > 0"
+            )
         self._inv_qy = 1.0 / q_y
         self._linear = bool(np.all(n == 1.0))  # |u|^1: skip the power in the hot loop
         self._active = [bool(np.any(b != 0.0)) for b in betas]  # terms that contribute
@@ -171,8 +198,12 @@ class PrandtlIshlinskii(HysteresisElement):
         self.nop = m
         self.r = self.params[..., 1 : 1 + m]
         self.w = self.params[..., 1 + m :]
-        if np.any(self.r <= 0):
-            raise ValueError("prandtl_ishlinskii: thresholds must be positive")
+        if np.any(~(self.r > 0)):
+            where = _first(~(self.r > 0))
+            raise ValueError(
+                f"prandtl_ishlinskii: {_position(where[:-1])} threshold {where[-1]} = "
+                f"{float(self.r[where])!r}, expected > 0"
+            )
 
     @property
     def nstate(self) -> int:
@@ -189,6 +220,16 @@ class PrandtlIshlinskii(HysteresisElement):
 
     def compute(self, state: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
         return -self.restoring_moment(state)
+
+
+def _first(mask: np.ndarray) -> tuple[int, ...]:
+    """Index of the first True entry of ``mask`` (row-major), for the error messages."""
+    return tuple(int(i) for i in np.argwhere(mask)[0])
+
+
+def _position(where: tuple[int, ...]) -> str:
+    """``joint j`` or, for a batch's rows, ``simulation s joint j``, of a per-joint index."""
+    return f"simulation {where[0]} joint {where[1]}" if len(where) == 2 else f"joint {where[0]}"
 
 
 def joint_params(params: SRMParams) -> tuple[str, np.ndarray]:

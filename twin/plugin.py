@@ -157,13 +157,39 @@ def _format_config(type_name: str, joint_names: Sequence[str], rows: np.ndarray)
     }
 
 
+# The C plugin reads numbers with strtod and splits on C's isspace; both accept more than the
+# declaration means (strtod: hex floats, "nan(...)", "infinity"; Python's float: "1_0", "nan",
+# non-ASCII digits; str.split: non-ASCII spaces). Both sides accept exactly this decimal grammar
+# and ASCII whitespace, so a config is refused by one exactly where it is by the other.
+_SPACE = " \t\n\v\f\r"
+_DECIMAL = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
+
+
+def _tokens(text: str) -> list[str]:
+    return [t for t in re.split(f"[{_SPACE}]+", text) if t]
+
+
 def _parse_config(config: dict[str, str]) -> Declaration:
-    missing = [k for k in ATTRIBUTES if not config.get(k, "").strip()]
+    missing = [k for k in ATTRIBUTES if not _tokens(config.get(k, ""))]
     if missing:
         raise ValueError(f"{PLUGIN_NAME} declaration lacks config {missing}")
-    type_name = config["type"].strip()
-    names = config["joints"].split()
-    values = np.array([float(x) for x in config["params"].split()])
+    type_name = config["type"].strip(_SPACE)
+    names = _tokens(config["joints"])
+    if len(set(names)) != len(names):
+        twice = next(n for n in names if names.count(n) > 1)
+        raise ValueError(f"{PLUGIN_NAME}: joints: {twice!r} is listed twice")
+    tokens = _tokens(config["params"])
+    for i, token in enumerate(tokens):
+        if not _DECIMAL.fullmatch(token):
+            raise ValueError(
+                f"{PLUGIN_NAME}: params entry {i} = {token[:40]!r} is not a decimal number"
+            )
+    values = np.array([float(x) for x in tokens])
+    if not np.all(np.isfinite(values)):
+        i = int(np.flatnonzero(~np.isfinite(values))[0])
+        raise ValueError(
+            f"{PLUGIN_NAME}: params entry {i} = {tokens[i][:40]!r}, expected a finite number"
+        )
     if values.size % len(names):
         raise ValueError(
             f"{PLUGIN_NAME}: params has {values.size} numbers for {len(names)} joints, "

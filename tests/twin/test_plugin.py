@@ -446,7 +446,10 @@ TWO_ROWS = f"{ONE_ROW} {ONE_ROW}"
         ({"joints": "hinge_0 nope", "params": TWO_ROWS}, "no joint named 'nope'"),
         ({"joints": "hinge_0 hinge_0", "params": TWO_ROWS}, "listed twice"),
         ({"params": "1 0.05 1 1 0.5 0.5 0 0 0.1 0.05"}, "10 params per joint, expected 11"),
-        ({"params": "1 0.05 1 1 0.5 oops 0 0 0.1 0.05 0"}, "entry 5 = 'oops' is not a number"),
+        (
+            {"params": "1 0.05 1 1 0.5 oops 0 0 0.1 0.05 0"},
+            "entry 5 = 'oops' is not a decimal number",
+        ),
         ({"params": "1 0 1 1 0.5 0.5 0 0 0.1 0.05 0"}, "q_y = 0"),
         ({"type": "prandtl_ishlinskii", "params": "1 -0.1 0.5"}, "threshold 0 = -0.1"),
     ],
@@ -465,20 +468,72 @@ def test_the_engine_reports_a_bad_configuration(native, config, message):
         spec.compile()
 
 
+def _bw(**entries: str) -> str:
+    """ONE_ROW with some of its entries (by name: k_h, q_y, A, n, b0..b6) replaced, twice."""
+    names = ("k_h", "q_y", "A", "n", "b0", "b1", "b2", "b3", "b4", "b5", "b6")
+    row = [entries.get(k, v) for k, v in zip(names, ONE_ROW.split(), strict=True)]
+    return " ".join(row * 2)
+
+
+def _pi(row: str) -> dict[str, str]:
+    return {"type": "prandtl_ishlinskii", "params": f"{row} {row}"}
+
+
+# The shared corpus: each configuration is refused by the C plugin's init (with the message) and
+# by the Python reader (read_declaration, ValueError). The rules are the Python element's
+# (twin/hysteresis.py, twin/plugin.py _parse_config); the C init enforces the same.
 BAD_CONFIGS = {
     "unknown type": ({"type": "preisach"}, "type = 'preisach', expected"),
     "unknown joint": ({"joints": "hinge_0 nope", "params": TWO_ROWS}, "no joint named 'nope'"),
+    "joint twice": ({"joints": "hinge_0 hinge_0"}, "'hinge_0' is listed twice"),
+    "no joints": ({"joints": "  "}, "joints is empty"),
+    "no params": ({"params": " "}, "params has 0 numbers"),
     "params count": (
         {"joints": "hinge_0", "params": "1 0.05 1 1 0.5 0.5 0 0 0.1 0.05"},
         "10 params per joint, expected 11",
     ),
     "uneven rows": ({"joints": "hinge_0 hinge_1", "params": ONE_ROW}, "11 numbers for 2 joints"),
-    "non-numeric": ({"params": "1 0.05 1 1 0.5 x2 0 0 0.1 0.05 0"}, "entry 5 = 'x2' is not a"),
-    "not finite": ({"params": "1 0.05 1 1 0.5 inf 0 0 0.1 0.05 0"}, "expected a finite number"),
+    "pi even count": (_pi("1 0.1"), "prandtl_ishlinskii: 2 params per joint"),
+    "pi no operator": (_pi("1"), "prandtl_ishlinskii: 1 params per joint"),
+    "non-numeric": ({"params": _bw(b1="x2")}, "entry 5 = 'x2' is not a decimal"),
+    "hex float": ({"params": _bw(A="0x1p3")}, "entry 2 = '0x1p3' is not a decimal"),
+    "hex integer": ({"params": _bw(k_h="0x10")}, "entry 0 = '0x10' is not a decimal"),
+    "nan": ({"params": _bw(b0="nan")}, "entry 4 = 'nan' is not a decimal"),
+    "nan payload": ({"params": _bw(b0="nan(0x1)")}, "entry 4 = 'nan(0x1)' is not a decimal"),
+    "inf": ({"params": _bw(b1="inf")}, "entry 5 = 'inf' is not a decimal"),
+    "infinity": ({"params": _bw(b1="-Infinity")}, "entry 5 = '-Infinity' is not a decimal"),
+    "overflow": ({"params": _bw(b1="1e999")}, "entry 5 = '1e999', expected a finite number"),
+    "underscore": ({"params": _bw(A="1_0")}, "entry 2 = '1_0' is not a decimal"),
+    "non-ascii digit": ({"params": _bw(A="\u0661")}, "entry 2 = "),
+    "non-ascii space": ({"params": _bw(A="1\u00a00")}, "entry 2 = "),
+    "bare exponent": ({"params": _bw(A="1e")}, "entry 2 = '1e' is not a decimal"),
+    "lone point": ({"params": _bw(A=".")}, "entry 2 = '.' is not a decimal"),
+    "double sign": ({"params": _bw(A="+-1")}, "entry 2 = '+-1' is not a decimal"),
+    "k_h negative": ({"params": _bw(k_h="-1")}, "joint 0 has k_h = -1, expected k_h >= 0"),
+    "pi k_h negative": (_pi("-0.3 0.1 0.5"), "joint 0 has k_h = -0.29999999999999999"),
+    "q_y zero": ({"params": _bw(q_y="0")}, "joint 0 has q_y = 0, expected a normal positive"),
+    "q_y negative": ({"params": _bw(q_y="-0.05")}, "q_y = -0.050000000000000003, expected"),
+    "q_y subnormal": ({"params": _bw(q_y="1e-320")}, "q_y = 9.9998886718268301e-321"),
+    "q_y underflow": ({"params": _bw(q_y="1e-400")}, "joint 0 has q_y = 0, expected"),
+    "n zero": ({"params": _bw(n="0")}, "joint 0 has n = 0, expected n > 0"),
+    "n negative": ({"params": _bw(n="-1")}, "joint 0 has n = -1, expected n > 0"),
     "threshold": (
         {"type": "prandtl_ishlinskii", "joints": "hinge_0", "params": "1 0 0.5"},
         "threshold 0 = 0, expected > 0",
     ),
+    "threshold negative": (_pi("1 0.1 -0.2 0.5 0.5"), "threshold 1 = -0.2, expected > 0"),
+}
+
+# Edge values both paths accept (the rules' boundaries), with finite forces.
+GOOD_CONFIGS = {
+    "k_h zero": {"params": _bw(k_h="0")},
+    "k_h negative zero": {"params": _bw(k_h="-0.0")},
+    "q_y smallest normal": {"params": _bw(q_y="2.2250738585072014e-308", k_h="0")},
+    "q_y negative exponent": {"params": _bw(q_y="5E-2")},
+    "n small": {"params": _bw(n="1e-300")},
+    "signs and points": {"params": _bw(k_h="+1.", q_y=".05", b6="-0")},
+    "pi negative weight": _pi("1 0.1 -0.5"),
+    "padded": {"type": " bouc_wen\t", "joints": "\nhinge_0  hinge_1 ", "params": f" {TWO_ROWS}\n"},
 }
 
 
@@ -500,11 +555,17 @@ def _chain_xml(config: dict[str, str]) -> str:
 
 
 @pytest.mark.parametrize("case", BAD_CONFIGS)
+def test_python_reader_refuses_the_bad_configurations(case):
+    config, _ = BAD_CONFIGS[case]
+    if case == "unknown joint":
+        pytest.skip("the XML text alone does not say which joints the model has")
+    with pytest.raises(ValueError):
+        plugin.read_declaration(_chain_xml(config))
+
+
+@pytest.mark.parametrize("case", BAD_CONFIGS)
 def test_a_bad_configuration_fails_the_xml_compile_cleanly(native, case):
     config, message = BAD_CONFIGS[case]
-    if case != "unknown joint":  # the Python element rejects the same values
-        with pytest.raises(ValueError):
-            plugin.read_declaration(_chain_xml(config))
     with pytest.raises(ValueError, match=re.escape(message)) as caught:
         mujoco.MjModel.from_xml_string(_chain_xml(config))
     assert f"{plugin.PLUGIN_NAME} instance 0" in str(caught.value)
@@ -513,6 +574,50 @@ def test_a_bad_configuration_fails_the_xml_compile_cleanly(native, case):
     data = mujoco.MjData(model)
     mujoco.mj_step(model, data, nstep=10)
     assert np.all(np.isfinite(data.qpos))
+
+
+@pytest.mark.parametrize("case", GOOD_CONFIGS)
+def test_both_paths_accept_the_boundary_configurations(native, case):
+    xml = _chain_xml(GOOD_CONFIGS[case])
+    declaration = plugin.read_declaration(xml)
+    make_element(declaration.type_name, declaration.rows)
+    model = mujoco.MjModel.from_xml_string(xml)
+    data = mujoco.MjData(model)
+    mujoco.mj_step(model, data, nstep=20)
+    assert np.all(np.isfinite(data.qpos)) and np.all(np.isfinite(data.qfrc_passive))
+
+
+# Parameter rows the Python element refuses (make_element), as the C init refuses their text.
+BAD_ROWS = {
+    "n zero": ("bouc_wen", [1, 0.05, 1, 0, 0.5, 0.5, 0, 0, 0.1, 0.05, 0]),
+    "n negative": ("bouc_wen", [1, 0.05, 1, -1, 0.5, 0.5, 0, 0, 0.1, 0.05, 0]),
+    "q_y subnormal": ("bouc_wen", [1, 1e-320, 1, 1, 0.5, 0.5, 0, 0, 0.1, 0.05, 0]),
+    "q_y negative": ("bouc_wen", [1, -0.05, 1, 1, 0.5, 0.5, 0, 0, 0.1, 0.05, 0]),
+    "q_y zero": ("bouc_wen", [1, 0.0, 1, 1, 0.5, 0.5, 0, 0, 0.1, 0.05, 0]),
+    "k_h negative": ("bouc_wen", [-1, 0.05, 1, 1, 0.5, 0.5, 0, 0, 0.1, 0.05, 0]),
+    "nan": ("bouc_wen", [1, 0.05, 1, 1, np.nan, 0.5, 0, 0, 0.1, 0.05, 0]),
+    "inf": ("bouc_wen", [1, 0.05, np.inf, 1, 0.5, 0.5, 0, 0, 0.1, 0.05, 0]),
+    "count": ("bouc_wen", [1, 0.05, 1, 1, 0.5, 0.5, 0, 0, 0.1, 0.05]),
+    "pi count": ("prandtl_ishlinskii", [1, 0.1, 0.5, 0.5]),
+    "pi k_h negative": ("prandtl_ishlinskii", [-1, 0.1, 0.5]),
+    "pi threshold": ("prandtl_ishlinskii", [1, -0.1, 0.5]),
+    "unknown type": ("preisach", [1, 0.05, 1]),
+}
+
+
+@pytest.mark.parametrize("case", BAD_ROWS)
+def test_bad_rows_are_refused_by_the_element_and_by_the_plugin(case):
+    type_name, row = BAD_ROWS[case]
+    rows = np.array([row, row], dtype=float)
+    with pytest.raises(ValueError):
+        make_element(type_name, rows)
+    # the same rows as config text (repr: every digit, 'nan'/'inf' as Python writes them)
+    config = {"type": type_name, "params": " ".join(repr(float(x)) for x in rows.ravel())}
+    with pytest.raises(ValueError):
+        plugin.read_declaration(_chain_xml(config))
+    if plugin.load():
+        with pytest.raises(ValueError, match=f"{plugin.PLUGIN_NAME} instance 0"):
+            mujoco.MjModel.from_xml_string(_chain_xml(config))
 
 
 def _python_passive(

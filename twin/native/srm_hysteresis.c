@@ -29,7 +29,7 @@
 // With a state advanced to the step's starting angles (after reset or a previous step), the torque
 // of each step is the Python element's advance-then-compute before mj_step, bit for bit.
 
-#include <ctype.h>
+#include <float.h>
 #include <math.h>
 #include <stdint.h>
 #include <stdio.h>
@@ -104,8 +104,55 @@ static const char* config(const mjModel* m, int instance, const char* key) {
   return value ? value : "";
 }
 
+// ASCII whitespace, as twin/plugin.py's _SPACE: isspace depends on the host's locale (Python sets
+// LC_CTYPE), which could split a name or a number where the Python reader does not.
+static int isSpace(char c) {
+  return c == ' ' || c == '\t' || c == '\n' || c == '\v' || c == '\f' || c == '\r';
+}
+
+static int isDigit(char c) {
+  return c >= '0' && c <= '9';
+}
+
+// Whether [s, end) is a decimal number, the grammar of twin/plugin.py's _DECIMAL:
+// [+-]? (digits [. digits?] | . digits) ([eE] [+-]? digits)?. strtod alone would also take hex
+// floats, "inf", "nan(...)", which the Python reader refuses.
+static int isDecimal(const char* s, const char* end) {
+  if (s < end && (*s == '+' || *s == '-')) {
+    s++;
+  }
+  int mantissa = 0;
+  while (s < end && isDigit(*s)) {
+    s++;
+    mantissa = 1;
+  }
+  if (s < end && *s == '.') {
+    s++;
+    while (s < end && isDigit(*s)) {
+      s++;
+      mantissa = 1;
+    }
+  }
+  if (!mantissa) {
+    return 0;
+  }
+  if (s < end && (*s == 'e' || *s == 'E')) {
+    s++;
+    if (s < end && (*s == '+' || *s == '-')) {
+      s++;
+    }
+    if (s == end || !isDigit(*s)) {
+      return 0;
+    }
+    while (s < end && isDigit(*s)) {
+      s++;
+    }
+  }
+  return s == end;
+}
+
 static const char* skipSpace(const char* s) {
-  while (*s && isspace((unsigned char)*s)) {
+  while (*s && isSpace(*s)) {
     s++;
   }
   return s;
@@ -116,7 +163,7 @@ static int countTokens(const char* s) {
   s = skipSpace(s);
   while (*s) {
     n++;
-    while (*s && !isspace((unsigned char)*s)) {
+    while (*s && !isSpace(*s)) {
       s++;
     }
     s = skipSpace(s);
@@ -129,7 +176,7 @@ static int parseSizes(const mjModel* m, int instance, SrmElement* e, mjtNum** va
                       char* err) {
   const char* type = skipSpace(config(m, instance, "type"));
   size_t len = strlen(type);
-  while (len && isspace((unsigned char)type[len - 1])) {
+  while (len && isSpace(type[len - 1])) {
     len--;
   }
   e->type = -1;
@@ -160,20 +207,24 @@ static int parseSizes(const mjModel* m, int instance, SrmElement* e, mjtNum** va
   }
   for (int i = 0; i < count; i++) {
     s = skipSpace(s);
-    char* end;
-    v[i] = strtod(s, &end);
-    if (end == s || (*end && !isspace((unsigned char)*end))) {
-      const char* tok_end = s;
-      while (*tok_end && !isspace((unsigned char)*tok_end)) {
-        tok_end++;
-      }
-      snprintf(err, SRM_ERRLEN, "params entry %d = '%.*s' is not a number", i,
-               (int)(tok_end - s > 40 ? 40 : tok_end - s), s);
+    const char* tok_end = s;
+    while (*tok_end && !isSpace(*tok_end)) {
+      tok_end++;
+    }
+    int tok_len = (int)(tok_end - s > 40 ? 40 : tok_end - s);
+    char* end = (char*)s;
+    if (isDecimal(s, tok_end)) {
+      v[i] = strtod(s, &end);
+    }
+    if (end != tok_end) {
+      snprintf(err, SRM_ERRLEN, "params entry %d = '%.*s' is not a decimal number", i, tok_len,
+               s);
       free(v);
       return -1;
     }
     if (!isfinite(v[i])) {
-      snprintf(err, SRM_ERRLEN, "params entry %d = %g, expected a finite number", i, v[i]);
+      snprintf(err, SRM_ERRLEN, "params entry %d = '%.*s', expected a finite number", i, tok_len,
+               s);
       free(v);
       return -1;
     }
@@ -187,6 +238,15 @@ static int parseSizes(const mjModel* m, int instance, SrmElement* e, mjtNum** va
     return -1;
   }
   e->nparam = count / e->njoint;
+  // the ranges of the Python element (twin/hysteresis.py), checked in the same order per joint
+  for (int j = 0; j < e->njoint; j++) {
+    mjtNum k_h = v[j * e->nparam];
+    if (!(k_h >= 0)) {
+      snprintf(err, SRM_ERRLEN, "joint %d has k_h = %.17g, expected k_h >= 0", j, k_h);
+      free(v);
+      return -1;
+    }
+  }
 
   if (e->type == SRM_BOUC_WEN) {
     if (e->nparam != BW_NPARAM) {
@@ -197,8 +257,17 @@ static int parseSizes(const mjModel* m, int instance, SrmElement* e, mjtNum** va
       return -1;
     }
     for (int j = 0; j < e->njoint; j++) {
-      if (v[j * BW_NPARAM + 1] == 0) {
-        snprintf(err, SRM_ERRLEN, "bouc_wen: joint %d has q_y = 0, expected q_y != 0", j);
+      mjtNum q_y = v[j * BW_NPARAM + 1], n = v[j * BW_NPARAM + 3];
+      // a subnormal q_y has no finite inverse 1 / q_y
+      if (!(q_y >= DBL_MIN)) {
+        snprintf(err, SRM_ERRLEN,
+                 "bouc_wen: joint %d has q_y = %.17g, expected a normal positive q_y >= %.17g", j,
+                 q_y, DBL_MIN);
+        free(v);
+        return -1;
+      }
+      if (!(n > 0)) {
+        snprintf(err, SRM_ERRLEN, "bouc_wen: joint %d has n = %.17g, expected n > 0", j, n);
         free(v);
         return -1;
       }
@@ -217,7 +286,7 @@ static int parseSizes(const mjModel* m, int instance, SrmElement* e, mjtNum** va
     for (int j = 0; j < e->njoint; j++) {
       for (int k = 0; k < e->nop; k++) {
         mjtNum r = v[j * e->nparam + 1 + k];
-        if (r <= 0) {
+        if (!(r > 0)) {
           snprintf(err, SRM_ERRLEN,
                    "prandtl_ishlinskii: joint %d threshold %d = %g, expected > 0", j, k, r);
           free(v);
@@ -287,7 +356,7 @@ static SrmElement* parseElement(const mjModel* m, int instance, char* err) {
   char* out = e->names;
   for (int j = 0; j < e->njoint; j++) {
     const char* end = s;
-    while (*end && !isspace((unsigned char)*end)) {
+    while (*end && !isSpace(*end)) {
       end++;
     }
     size_t len = (size_t)(end - s);
