@@ -1,8 +1,9 @@
 """The file contract of ``srm --out DIR``: every path a job writes, and the only loaders of what
 one job hands the next (``identification.json``, the estimator checkpoints).
 
-A loader refuses a file made from other parameters (its params digest differs) and names the job
-that makes a fresh one; it never repairs or completes an old file.
+A loader refuses a file made from other parameters (its params digest differs), a file changed
+after it was written (its ``content_sha256`` differs) or one with a malformed field, and names the
+job that makes a fresh one; it never repairs or completes an old file.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from srm.control.estimators import Estimator, LearnedEstimator
+from srm.learn.dataset import FileCheck, seal_json
 from srm.learn.targets import BranchCentre
 from srm.sysid.plant import PlantModel
 from srm.twin.params import SRMParams
@@ -41,30 +43,65 @@ def _refuse_other_params(path: Path, digest: Any, params: SRMParams, remedy: str
         )
 
 
+def seal_identification(result: dict[str, Any]) -> dict[str, Any]:
+    """``result`` with its ``content_sha256`` (over the canonical JSON of all else) added last:
+    what ``srm identify`` writes and ``load_identification`` verifies."""
+    return seal_json(result)
+
+
+def _check_identification(data: dict[str, Any], check: FileCheck) -> None:
+    """The structure of what the loaders read: objects, lists, keys and numeric types. The plant
+    model's values (finite, damping > 0, inertia > 0) are ``PlantModel.from_dict``'s to judge."""
+    meta = check.mapping(check.get(data, "meta"), "meta", ("params_digest",))
+    check.string(meta["params_digest"], "meta.params_digest")
+    if "seed" in meta:
+        check.integer(meta["seed"], "meta.seed")
+    if "quick" in meta and not isinstance(meta["quick"], bool):
+        raise check.error("meta.quick", meta["quick"], "true or false")
+    plant = check.mapping(check.get(data, "plant"), "plant", ("inertia", "damping", "restorative"))
+    inertia = check.mapping(plant["inertia"], "plant.inertia", ("mass_per_length", "length"))
+    for key, value in inertia.items():
+        check.number(value, f"plant.inertia.{key}", finite=False)
+    check.number(plant["damping"], "plant.damping", finite=False)
+    rest = check.mapping(plant["restorative"], "plant.restorative", ("a", "b", "c"))
+    check.numbers(rest["a"], "plant.restorative.a", finite=False)
+    check.numbers(rest["b"], "plant.restorative.b", finite=False)
+    check.number(rest["c"], "plant.restorative.c", finite=False)
+    truth = check.mapping(check.get(data, "truth"), "truth", ("branch_centre",))
+    centre = check.mapping(truth["branch_centre"], "truth.branch_centre", ("x1", "z"))
+    n = len(check.numbers(centre["x1"], "truth.branch_centre.x1"))
+    if n < 2:
+        raise check.error("truth.branch_centre.x1", centre["x1"], "a list of at least 2 points")
+    check.numbers(centre["z"], "truth.branch_centre.z", length=n)
+    for key in ("loop", "config"):
+        if key in data:
+            check.mapping(data[key], key)
+
+
 def load_identification(
     out_dir: str | Path, params: SRMParams, *, path: str | Path | None = None
 ) -> tuple[PlantModel, BranchCentre]:
     """hat M, hat C, hat D, hat R and the loop's branch centre from DIR/identification.json (or
-    ``path``), refused unless ``srm identify`` made it from ``params``."""
+    ``path``), refused unless ``srm identify`` made it from ``params`` and it is unchanged since."""
     path = Path(path) if path is not None else Path(out_dir) / IDENTIFICATION
     if not path.exists():
         raise FileNotFoundError(f"{path} is missing: run `srm identify --out {path.parent}` first")
+    check = FileCheck(path, f"rerun `srm identify --out {path.parent}`")
     try:
         data = json.loads(path.read_text())
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{path}: not JSON ({exc})") from None
-    meta = data.get("meta") if isinstance(data, dict) else None
-    truth = data.get("truth") if isinstance(data, dict) else None
-    if not isinstance(meta, dict) or not isinstance(truth, dict) or "plant" not in data:
-        raise ValueError(f"{path}: not an identification.json written by srm identify")
+        raise ValueError(f"{path}: not JSON ({exc}); {check.remedy}") from None
+    data = check.verify_digest(data)
+    _check_identification(data, check)
     _refuse_other_params(
-        path, meta.get("params_digest"), params, f"srm identify --out {path.parent}"
+        path, data["meta"]["params_digest"], params, f"srm identify --out {path.parent}"
     )
-    if "branch_centre" not in truth:
-        raise ValueError(
-            f"{path} has no truth.branch_centre: rerun `srm identify --out {path.parent}`"
-        )
-    return PlantModel.from_dict(data["plant"]), BranchCentre.from_dict(truth["branch_centre"])
+    try:
+        plant = PlantModel.from_dict(data["plant"])
+        centre = BranchCentre.from_dict(data["truth"]["branch_centre"])
+    except ValueError as exc:  # the values: finite coefficients, damping > 0, inertia > 0
+        raise ValueError(f"{path}: {exc}; {check.remedy}") from None
+    return plant, centre
 
 
 def load_estimators(

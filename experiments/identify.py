@@ -209,7 +209,8 @@ def run_identification(
         },
     }
     _figure(idn, truth, out_dir / files.FIG_LOOP)
-    atomic_write_json(out_dir / files.IDENTIFICATION, result)
+    # The digest is added last, over the file's parsed content; the numbers are unchanged.
+    atomic_write_json(out_dir / files.IDENTIFICATION, files.seal_identification(result))
     return idn.plant
 
 

@@ -2,7 +2,8 @@
 
 A stage is reused when DIR already holds its outputs from the same inputs (the parameters'
 digest, the profile, the seed, and the upstream stage's inputs), as recorded in
-``DIR/manifest.json``; ``--force`` reruns everything.
+``DIR/manifest.json``; ``--force`` reruns everything. The manifest carries a ``content_sha256``
+over the rest of it: an edited or damaged one is refused rather than trusted.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from typing import Any
 
 from srm.experiments import files
 from srm.experiments.cli import add_common
+from srm.learn.dataset import FileCheck, seal_json
 from srm.twin.atomic import atomic_write_json
 from srm.twin.params import SRMParams, load_params
 
@@ -30,14 +32,30 @@ def stage_key(name: str, inputs: dict[str, Any]) -> str:
     return hashlib.sha256(blob).hexdigest()[:16]
 
 
+def write_manifest(out: Path, manifest: dict[str, Any]) -> None:
+    """DIR/manifest.json, atomically, with its content digest."""
+    atomic_write_json(out / files.MANIFEST, seal_json(manifest))
+
+
 def load_manifest(out: Path) -> dict[str, Any]:
+    """DIR/manifest.json ({} when absent), refused when changed since written or malformed."""
     path = out / files.MANIFEST
     if not path.exists():
         return {}
+    check = FileCheck(path, f"rerun with `srm reproduce --force --out {out}`")
     try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError:
-        return {}  # a broken manifest only means nothing is reused
+        data = json.loads(path.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path}: not JSON ({exc}); {check.remedy}") from None
+    manifest = check.verify_digest(data)
+    for name in STAGE_OUTPUTS:
+        if name in manifest:
+            entry = check.mapping(manifest[name], name, ("key",))
+            check.string(entry["key"], f"{name}.key")
+    if "timings" in manifest:
+        for k, v in check.mapping(manifest["timings"], "timings").items():
+            check.number(v, f"timings.{k}", lo=0.0)
+    return manifest
 
 
 def reusable(out: Path, manifest: dict[str, Any], name: str, key: str) -> bool:
@@ -72,10 +90,10 @@ def run_reproduce(
         # Forget the old entry first: a stage that fails half way must not look reusable.
         manifest.pop("identify", None)
         manifest.pop("train", None)
-        atomic_write_json(out / files.MANIFEST, manifest)
+        write_manifest(out, manifest)
         run_identification(params, out, quick=quick, seed=seed)
         manifest["identify"] = {"key": key}
-        atomic_write_json(out / files.MANIFEST, manifest)
+        write_manifest(out, manifest)
     timings["identify_s"] = time.perf_counter() - t0
 
     key = stage_key("train", {**base, "upstream": manifest["identify"]["key"]})
@@ -84,17 +102,17 @@ def run_reproduce(
         print(f"train: reusing {out / 'estimators'}")
     else:
         manifest.pop("train", None)
-        atomic_write_json(out / files.MANIFEST, manifest)
+        write_manifest(out, manifest)
         run_training(params, out, identification=out / files.IDENTIFICATION, quick=quick, seed=seed)
         manifest["train"] = {"key": key}
-        atomic_write_json(out / files.MANIFEST, manifest)
+        write_manifest(out, manifest)
     timings["train_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
     results = run_tracking(params, out, quick=quick, seed=seed)
     timings["track_s"] = time.perf_counter() - t0
     manifest["timings"] = timings
-    atomic_write_json(out / files.MANIFEST, manifest)
+    write_manifest(out, manifest)
     return results
 
 

@@ -332,6 +332,154 @@ def generate_dataset(
 
 
 # ---------------------------------------------------------------------------------------------
+# Content digests and field checks of the files one stage hands the next (here the lowest room
+# that writes such files, so the estimator checkpoints and srm.experiments.files share them)
+
+DIGEST_FIELD = "content_sha256"  # in a JSON file: sha256 of the canonical JSON of all else
+_HEX = frozenset("0123456789abcdef")
+
+
+def canonical_json(data: Any) -> str:
+    """One spelling of ``data``: sorted keys, no spaces, floats as ``repr`` (exact round trip)."""
+    return json.dumps(data, sort_keys=True, separators=(",", ":"), ensure_ascii=True)
+
+
+def content_digest(data: Any) -> str:
+    """sha256 (hex) of ``canonical_json(data)``."""
+    return hashlib.sha256(canonical_json(data).encode()).hexdigest()
+
+
+def is_sha256(value: Any) -> bool:
+    return isinstance(value, str) and len(value) == 64 and set(value) <= _HEX
+
+
+def seal_json(data: dict[str, Any]) -> dict[str, Any]:
+    """``data`` with ``DIGEST_FIELD`` added last, over what the JSON file will read back as."""
+    # Digest what a reader parses (tuples become lists, numpy floats plain floats), not the
+    # writer's objects, so that the check on load compares like with like.
+    plain = json.loads(json.dumps(data))
+    plain.pop(DIGEST_FIELD, None)
+    return {**plain, DIGEST_FIELD: content_digest(plain)}
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+class FileCheck:
+    """The field checks of one file: each failure is one ValueError naming the file, the field,
+    the value and what is allowed, and how to make a good file (``remedy``)."""
+
+    def __init__(self, path: str | Path, remedy: str) -> None:
+        self.path = Path(path)
+        self.remedy = remedy
+
+    def error(self, field: str, value: Any, allowed: str) -> ValueError:
+        return ValueError(
+            f"{self.path}: field {field!r} is {_short(value)}, expected {allowed}; {self.remedy}"
+        )
+
+    def missing(self, field: str) -> ValueError:
+        return ValueError(f"{self.path}: field {field!r} is missing; {self.remedy}")
+
+    def verify_digest(self, data: Any) -> dict[str, Any]:
+        """``data`` (a parsed JSON file) without its digest, refused unless the digest matches."""
+        if not isinstance(data, dict):
+            raise self.error("(top level)", type(data).__name__, "a JSON object")
+        if DIGEST_FIELD not in data:
+            raise ValueError(
+                f"{self.path}: no {DIGEST_FIELD} (its content digest): written by an older "
+                f"version, or edited; {self.remedy}"
+            )
+        stored = data[DIGEST_FIELD]
+        if not is_sha256(stored):
+            raise self.error(DIGEST_FIELD, stored, "64 lower-case hex digits")
+        body = {k: v for k, v in data.items() if k != DIGEST_FIELD}
+        actual = content_digest(body)
+        if actual != stored:
+            raise ValueError(
+                f"{self.path}: content does not match its {DIGEST_FIELD} (stored "
+                f"{stored[:12]}..., content {actual[:12]}...): the file was changed or "
+                f"corrupted after it was written; {self.remedy}"
+            )
+        return body
+
+    def get(self, data: dict[str, Any], key: str, field: str | None = None) -> Any:
+        field = field or key
+        if key not in data:
+            raise self.missing(field)
+        return data[key]
+
+    def mapping(self, value: Any, field: str, keys: tuple[str, ...] = ()) -> dict[str, Any]:
+        """``value`` as a dict with string keys, holding at least ``keys``."""
+        if not isinstance(value, dict) or not all(isinstance(k, str) for k in value):
+            raise self.error(field, value, "an object (a mapping of names)")
+        for key in keys:
+            if key not in value:
+                raise self.missing(f"{field}.{key}")
+        return value
+
+    def string(self, value: Any, field: str, choices: tuple[str, ...] | None = None) -> str:
+        if not isinstance(value, str):
+            raise self.error(field, value, "a string")
+        if choices is not None and value not in choices:
+            raise self.error(field, value, f"one of {choices}")
+        return value
+
+    def number(
+        self,
+        value: Any,
+        field: str,
+        *,
+        lo: float | None = None,
+        hi: float | None = None,
+        lo_open: bool = False,
+        finite: bool = True,
+    ) -> float:
+        """A finite int or float (not a bool) in [lo, hi] (``lo_open``: (lo, hi]); with
+        ``finite=False`` and no bounds, any int or float (a later check judges its value)."""
+        left = "(" if lo_open else "["
+        allowed = f"a finite number in {left}{'-inf' if lo is None else lo}, "
+        allowed += f"{'inf' if hi is None else hi}]"
+        if not finite:
+            allowed = "a number"
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+        ok = ok and (not finite or math.isfinite(value))
+        ok = ok and (lo is None or (value > lo if lo_open else value >= lo))
+        ok = ok and (hi is None or value <= hi)
+        if not ok:
+            raise self.error(field, value, allowed)
+        return value
+
+    def integer(self, value: Any, field: str, *, lo: int | None = None) -> int:
+        if not isinstance(value, int) or isinstance(value, bool) or (lo is not None and value < lo):
+            raise self.error(field, value, "an integer" + ("" if lo is None else f" >= {lo}"))
+        return value
+
+    def sequence(self, value: Any, field: str, *, length: int | None = None) -> list[Any]:
+        if not isinstance(value, (list, tuple)) or (length is not None and len(value) != length):
+            raise self.error(
+                field, value, "a list" + ("" if length is None else f" of {length} entries")
+            )
+        return list(value)
+
+    def numbers(
+        self, value: Any, field: str, *, length: int | None = None, **bounds: Any
+    ) -> list[float]:
+        items = self.sequence(value, field, length=length)
+        return [self.number(v, f"{field}[{i}]", **bounds) for i, v in enumerate(items)]
+
+    def integers(self, value: Any, field: str, *, length: int | None = None) -> list[int]:
+        items = self.sequence(value, field, length=length)
+        return [self.integer(v, f"{field}[{i}]") for i, v in enumerate(items)]
+
+    def strings(self, value: Any, field: str, choices: tuple[str, ...] | None = None) -> list[str]:
+        items = self.sequence(value, field)
+        return [self.string(v, f"{field}[{i}]", choices) for i, v in enumerate(items)]
+
+
+# ---------------------------------------------------------------------------------------------
 # Files: DIR/<band>.npz (arrays, allow_pickle=False) + DIR/<band>.json (metadata)
 
 
@@ -350,7 +498,8 @@ def _paths(path: str | Path) -> tuple[Path, Path]:
 
 
 def save_dataset(ds: Dataset, path: str | Path) -> tuple[Path, Path]:
-    """Write ``path``.npz and ``path``.json atomically (arrays first; the JSON holds their hash)."""
+    """Write ``path``.npz and ``path``.json atomically (arrays first; the JSON holds their hash,
+    and its own ``content_sha256`` covers everything else in it, the npz hash included)."""
     npz, meta_path = _paths(path)
     arrays = {name: np.ascontiguousarray(getattr(ds, name)) for name in RUN_ARRAYS}
     arrays["t"] = ds.t
@@ -380,26 +529,63 @@ def save_dataset(ds: Dataset, path: str | Path) -> tuple[Path, Path]:
         "arrays": {name: list(a.shape) for name, a in arrays.items()},
         "npz_sha256": _sha256(npz),
     }
-    atomic_write_json(meta_path, meta)
+    atomic_write_json(meta_path, seal_json(meta))
     return npz, meta_path
+
+
+def _check_meta(meta: dict[str, Any], check: FileCheck) -> dict[str, Any]:
+    """The metadata's fields, type and range checked (after its digest matched)."""
+    band = check.string(check.get(meta, "band"), "band", tuple(BANDS))
+    check.string(check.get(meta, "excitation"), "excitation", (BANDS[band],))
+    check.number(check.get(meta, "rate"), "rate", lo=0.0, lo_open=True)
+    check.number(check.get(meta, "gamma"), "gamma", lo=0.0, lo_open=True)
+    n_runs = check.integer(check.get(meta, "n_runs"), "n_runs", lo=1)
+    check.integer(check.get(meta, "n_samples"), "n_samples", lo=2)
+    for name in ("twin_seeds", "excitation_seeds"):
+        check.integers(check.get(meta, name), name, length=n_runs)
+    check.integers(check.get(meta, "held_out"), "held_out")
+    norm = check.mapping(check.get(meta, "normalisation"), "normalisation")
+    if norm:  # empty: the Dataset computes it again from the runs
+        check.mapping(norm, "normalisation", ("features", "mean", "std"))
+        n = len(check.strings(norm["features"], "normalisation.features", FEATURES))
+        check.numbers(norm["mean"], "normalisation.mean", length=n)
+        check.numbers(norm["std"], "normalisation.std", length=n, lo=0.0, lo_open=True)
+    check.mapping(check.get(meta, "plant"), "plant")
+    check.string(check.get(meta, "params_digest"), "params_digest")
+    rec = check.mapping(check.get(meta, "reconstruction"), "reconstruction")
+    if "form" in rec:
+        check.string(rec["form"], "reconstruction.form", EQ5_FORMS)
+    check.integer(
+        check.get(rec, "moving_average_window", "reconstruction.moving_average_window"),
+        "reconstruction.moving_average_window",
+        lo=2,
+    )
+    shapes = check.mapping(check.get(meta, "arrays"), "arrays", (*RUN_ARRAYS, "t"))
+    for name, shape in shapes.items():
+        check.integers(shape, f"arrays.{name}")
+    if not is_sha256(check.get(meta, "npz_sha256")):
+        raise check.error("npz_sha256", meta["npz_sha256"], "64 lower-case hex digits")
+    return meta
 
 
 def load_dataset(
     path: str | Path, *, band: str | None = None, params_digest: str | None = None
 ) -> Dataset:
-    """Read a data set written by ``save_dataset``; fail clearly on a truncated, mismatched or
-    foreign file, or when ``band`` / ``params_digest`` are given and differ."""
+    """Read a data set written by ``save_dataset``; fail clearly on a truncated, mismatched,
+    edited or foreign file, or when ``band`` / ``params_digest`` are given and differ."""
     npz, meta_path = _paths(path)
     for p in (npz, meta_path):
         if not p.exists():
             raise FileNotFoundError(f"data set file missing: {p}")
+    check = FileCheck(meta_path, "regenerate the data (`srm train`)")
     try:
         meta = json.loads(meta_path.read_text())
-    except json.JSONDecodeError as exc:
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise ValueError(f"{meta_path}: not valid JSON (truncated?): {exc}") from None
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         got = meta.get("format") if isinstance(meta, dict) else type(meta).__name__
         raise ValueError(f"{meta_path}: expected format {FORMAT!r}, got {got!r}")
+    meta = _check_meta(check.verify_digest(meta), check)
     if band is not None and meta["band"] != band:
         raise ValueError(f"{meta_path}: expected band {band!r}, got {meta['band']!r}")
     if params_digest is not None and meta["params_digest"] != params_digest:
@@ -411,7 +597,8 @@ def load_dataset(
     if digest != meta["npz_sha256"]:
         raise ValueError(
             f"{npz}: contents do not match {meta_path.name} (sha256 {digest[:12]}... vs "
-            f"{meta['npz_sha256'][:12]}...): truncated, or from another run"
+            f"{meta['npz_sha256'][:12]}...): truncated, or from another run; regenerate the "
+            "data (`srm train`)"
         )
     try:
         with np.load(npz, allow_pickle=False) as f:
@@ -427,11 +614,24 @@ def load_dataset(
                 f"{npz}: array {name!r} has shape {arrays[name].shape}, metadata says "
                 f"{expected.get(name)}"
             )
+        if arrays[name].dtype.kind != "f" or not np.isfinite(arrays[name]).all():
+            raise ValueError(
+                f"{npz}: array {name!r} must hold finite floats, got dtype {arrays[name].dtype}"
+                f" with {int(np.size(arrays[name]) - np.isfinite(arrays[name]).sum())} "
+                "non-finite values"
+            )
     shape = (meta["n_runs"], meta["n_samples"])
     if arrays["x1"].shape != shape:
         raise ValueError(f"{npz}: runs have shape {arrays['x1'].shape}, metadata says {shape}")
     if not math.isclose(float(arrays["t"][1] - arrays["t"][0]), 1.0 / meta["rate"]):
         raise ValueError(f"{npz}: sample times do not match rate {meta['rate']} Hz")
+    try:
+        return _dataset_from(meta, arrays)
+    except ValueError as exc:  # the Dataset's own cross-field checks (held_out, eq5_window...)
+        raise ValueError(f"{meta_path}: {exc}; regenerate the data (`srm train`)") from None
+
+
+def _dataset_from(meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> Dataset:
     return Dataset(
         band=meta["band"],
         rate=float(meta["rate"]),

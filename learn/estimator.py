@@ -10,6 +10,7 @@ plain numpy for the controller; ``TorchStreamingEstimator`` is the ``nn.LSTMCell
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,7 +18,7 @@ from typing import Any
 
 import numpy as np
 import torch
-from srm.learn.dataset import FEATURES
+from srm.learn.dataset import DIGEST_FIELD, FEATURES, FileCheck, canonical_json, is_sha256
 from srm.twin.atomic import atomic_write
 from torch import nn
 
@@ -278,6 +279,26 @@ class Checkpoint:
         return self.model.normalisation
 
 
+# The payload's fields besides the weights, all covered by the content digest.
+_FIELDS = ("format", "config", "normalisation", "band", "train_config", "metrics", "params_digest")
+_REMEDY = "retrain it (`srm train`)"
+_DTYPES = (torch.float16, torch.float32, torch.float64)
+
+
+def checkpoint_digest(payload: dict[str, Any]) -> str:
+    """sha256 over the payload: the canonical JSON of every field but the weights, then each
+    tensor's name, dtype, shape and bytes in name order."""
+    state = payload["state_dict"]
+    head = {k: payload[k] for k in _FIELDS}
+    head["tensors"] = {k: [str(v.dtype), list(v.shape)] for k, v in sorted(state.items())}
+    h = hashlib.sha256(canonical_json(head).encode())
+    for name in sorted(state):
+        h.update(b"\0" + name.encode() + b"\0")
+        # The values in C order, whatever strides the file gave the tensor.
+        h.update(np.ascontiguousarray(state[name].detach().cpu().numpy()).tobytes())
+    return h.hexdigest()
+
+
 def save_checkpoint(
     path: str | Path,
     model: LSTMEstimator,
@@ -287,7 +308,8 @@ def save_checkpoint(
     metrics: dict[str, Any],
     params_digest: str | None = None,
 ) -> Path:
-    """Write a checkpoint (tensors and plain python types only, loadable with weights_only)."""
+    """Write a checkpoint (tensors and plain python types only, loadable with weights_only),
+    with its ``content_sha256`` (``checkpoint_digest``) inside, verified on load."""
     payload = {
         "format": CHECKPOINT_FORMAT,
         "config": model.config.to_dict(),
@@ -298,22 +320,82 @@ def save_checkpoint(
         "metrics": metrics,
         "params_digest": params_digest,
     }
+    payload[DIGEST_FIELD] = checkpoint_digest(payload)
     return atomic_write(Path(path), lambda tmp: torch.save(payload, tmp))
 
 
+def _check_payload(payload: dict[str, Any], check: FileCheck) -> None:
+    """Types of every field, so that the digest and the model can be built from them."""
+    for key in (*_FIELDS, "state_dict", DIGEST_FIELD):
+        check.get(payload, key)
+    cfg = check.mapping(payload["config"], "config", ("features", "hidden_size", "response_scale"))
+    extra = sorted(set(cfg) - {f.name for f in dataclasses.fields(EstimatorConfig)})
+    if extra:
+        raise check.error("config", extra, "only features, hidden_size, response_scale")
+    check.strings(cfg["features"], "config.features", FEATURES)
+    check.integer(cfg["hidden_size"], "config.hidden_size", lo=1)
+    check.number(cfg["response_scale"], "config.response_scale", lo=0.0, lo_open=True)
+    norm = check.mapping(payload["normalisation"], "normalisation", ("features", "mean", "std"))
+    n = len(check.strings(norm["features"], "normalisation.features", FEATURES))
+    check.numbers(norm["mean"], "normalisation.mean", length=n)
+    check.numbers(norm["std"], "normalisation.std", length=n, lo=0.0, lo_open=True)
+    state = check.mapping(payload["state_dict"], "state_dict")
+    for name, tensor in state.items():
+        if not isinstance(tensor, torch.Tensor) or tensor.dtype not in _DTYPES:
+            raise check.error(f"state_dict.{name}", tensor, "a float16/32/64 tensor")
+    check.string(payload["band"], "band")
+    check.mapping(payload["train_config"], "train_config")
+    check.mapping(payload["metrics"], "metrics")
+    if payload["params_digest"] is not None:
+        check.string(payload["params_digest"], "params_digest")
+    if not is_sha256(payload[DIGEST_FIELD]):
+        raise check.error(DIGEST_FIELD, payload[DIGEST_FIELD], "64 lower-case hex digits")
+    try:
+        canonical_json({k: payload[k] for k in _FIELDS})
+    except (TypeError, ValueError) as exc:  # not plain JSON types (a foreign writer)
+        raise check.error("train_config/metrics", str(exc), "plain JSON values") from None
+
+
 def load_checkpoint(path: str | Path, *, config: EstimatorConfig | None = None) -> Checkpoint:
-    """Load a checkpoint; with ``config``, fail clearly if the checkpoint was built differently."""
+    """Load a checkpoint, refused unless every field is well formed and its content digest
+    matches; with ``config``, fail clearly if the checkpoint was built differently."""
     path = Path(path)
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except FileNotFoundError:
         raise FileNotFoundError(f"estimator checkpoint not found: {path}") from None
     except Exception as exc:  # truncated zip, not a torch file, unpickling refused
-        raise ValueError(f"{path}: not a readable estimator checkpoint ({exc})") from None
+        raise ValueError(
+            f"{path}: not a readable estimator checkpoint ({exc}); {_REMEDY}"
+        ) from None
     if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
         got = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
-        raise ValueError(f"{path}: expected checkpoint format {CHECKPOINT_FORMAT!r}, got {got!r}")
-    stored = EstimatorConfig.from_dict(payload["config"])
+        raise ValueError(
+            f"{path}: expected checkpoint format {CHECKPOINT_FORMAT!r}, got {got!r}; {_REMEDY}"
+        )
+    check = FileCheck(path, _REMEDY)
+    if DIGEST_FIELD not in payload:
+        raise ValueError(
+            f"{path}: no {DIGEST_FIELD} (its content digest): written by an older version, or "
+            f"edited; {_REMEDY}"
+        )
+    _check_payload(payload, check)
+    # The zip's CRCs are not checked by torch: this digest is what catches a changed byte.
+    actual = checkpoint_digest(payload)
+    if actual != payload[DIGEST_FIELD]:
+        raise ValueError(
+            f"{path}: content does not match its {DIGEST_FIELD} (stored "
+            f"{payload[DIGEST_FIELD][:12]}..., content {actual[:12]}...): the file was changed "
+            f"or corrupted after it was written; {_REMEDY}"
+        )
+    for name, tensor in payload["state_dict"].items():
+        if not torch.isfinite(tensor).all():
+            raise check.error(f"state_dict.{name}", "non-finite values", "finite weights")
+    try:
+        stored = EstimatorConfig.from_dict(payload["config"])
+        normalisation = Normalisation.from_dict(payload["normalisation"])
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}; {_REMEDY}") from None
     if config is not None and config != stored:
         diffs = [
             f"{f.name}: checkpoint {getattr(stored, f.name)!r} vs requested "
@@ -322,15 +404,15 @@ def load_checkpoint(path: str | Path, *, config: EstimatorConfig | None = None) 
             if getattr(stored, f.name) != getattr(config, f.name)
         ]
         raise ValueError(f"{path}: checkpoint incompatible with the requested config: {diffs}")
-    model = LSTMEstimator(stored, Normalisation.from_dict(payload["normalisation"]))
     try:
+        model = LSTMEstimator(stored, normalisation)
         model.load_state_dict(payload["state_dict"])
-    except RuntimeError as exc:
+    except (RuntimeError, ValueError) as exc:
         raise ValueError(f"{path}: weights do not fit config {stored}: {exc}") from None
     model.eval()
     return Checkpoint(
         model=model,
-        band=str(payload["band"]),
+        band=payload["band"],
         train_config=dict(payload["train_config"]),
         metrics=dict(payload["metrics"]),
         params_digest=payload["params_digest"],

@@ -305,3 +305,142 @@ def test_batched_runs_equal_single_twin_runs_bit_for_bit():
         ref = simulate_run(params, band="low_omega", n_samples=60, twin_seed=ts, excitation_seed=es)
         for key in ("command", "tau", "x1", "x2", "z_true", "tau_true"):
             np.testing.assert_array_equal(run[key], ref[key], err_msg=key)
+
+
+# --- integrity: the JSON's content digest, the npz hash and the field checks ------------------
+
+
+def _reseal(meta_path, edit) -> None:
+    """Apply ``edit`` to the metadata and write it with a matching digest (a consistent file,
+    made wrongly), so that the field checks, not the digest, are what refuse it."""
+    from srm.learn.dataset import seal_json
+    from srm.twin.atomic import atomic_write_json
+
+    meta = json.loads(meta_path.read_text())
+    edit(meta)
+    atomic_write_json(meta_path, seal_json(meta))
+
+
+def _same_dataset(a: Dataset, b: Dataset) -> bool:
+    arrays = ("command", "tau", "x1", "x2", "z_star", "z_true", "z_true_rel", "tau_true")
+    return all(np.array_equal(getattr(a, n), getattr(b, n)) for n in arrays) and all(
+        getattr(a, n) == getattr(b, n)
+        for n in (
+            *("band", "rate", "gamma", "twin_seeds", "excitation_seeds", "held_out", "plant"),
+            *("params_digest", "normalisation", "eq5_form", "eq5_window"),
+        )
+    )
+
+
+def test_the_dataset_json_carries_a_digest_of_everything_else(tmp_path):
+    _, meta_path = save_dataset(_dataset(), tmp_path / "d")
+    meta = json.loads(meta_path.read_text())
+    assert list(meta)[-2:] == ["npz_sha256", "content_sha256"]
+    from srm.learn.dataset import content_digest
+
+    assert meta.pop("content_sha256") == content_digest(meta)
+
+
+def test_a_changed_digit_in_the_dataset_json_is_refused(tmp_path):
+    """Every digit of the metadata changed in turn: refused, or the same data set."""
+    _, meta_path = save_dataset(_dataset(), tmp_path / "d")
+    text, ref = meta_path.read_text(), load_dataset(tmp_path / "d")
+    digits = [i for i, ch in enumerate(text) if ch.isdigit()]
+    assert len(digits) > 300
+    refused = 0
+    for i in digits:
+        changed = text[:i] + str((int(text[i]) + 1) % 10) + text[i + 1 :]
+        meta_path.write_text(changed)
+        try:
+            back = load_dataset(tmp_path / "d")
+        except ValueError as exc:
+            assert str(meta_path) in str(exc), str(exc)
+            refused += 1
+            continue
+        # Accepted only where the new spelling is the same double (a 17th significant digit)
+        assert json.loads(changed) == json.loads(text), f"digit {i} changed the content"
+        assert _same_dataset(back, ref), f"digit {i} changed the data set"
+    assert refused >= 0.95 * len(digits)
+
+
+def test_a_flipped_bit_in_the_dataset_npz_is_refused(tmp_path):
+    npz, _ = save_dataset(_dataset(), tmp_path / "d")
+    data = npz.read_bytes()
+    for pos in np.random.default_rng(0).choice(len(data), 200, replace=False):
+        damaged = bytearray(data)
+        damaged[pos] ^= 1 << (pos % 8)
+        npz.write_bytes(damaged)
+        with pytest.raises(ValueError, match="contents do not match"):
+            load_dataset(tmp_path / "d")
+
+
+def test_an_edited_dataset_json_is_refused(tmp_path):
+    _, meta_path = save_dataset(_dataset(), tmp_path / "d")
+    meta = json.loads(meta_path.read_text())
+    meta["held_out"] = [0]
+    meta_path.write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match="content does not match its content_sha256"):
+        load_dataset(tmp_path / "d")
+    del meta["content_sha256"]
+    meta_path.write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match="no content_sha256"):
+        load_dataset(tmp_path / "d")
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "message"),
+    [
+        ("band", 3, "field 'band' is 3, expected a string"),
+        ("band", "mid_omega", r"field 'band' is 'mid_omega', expected one of"),
+        ("rate", "25", "field 'rate' is '25', expected a finite number"),
+        ("rate", 0.0, r"field 'rate' is 0.0, expected a finite number in \(0.0, inf\]"),
+        ("gamma", None, "field 'gamma' is None"),
+        ("n_runs", 3.0, "field 'n_runs' is 3.0, expected an integer"),
+        ("twin_seeds", [0, 1], "field 'twin_seeds' is"),
+        ("held_out", ["2"], r"field 'held_out\[0\]' is '2', expected an integer"),
+        ("held_out", [7], "held_out must name run indices"),
+        ("normalisation", [], "field 'normalisation' is"),
+        ("plant", None, "field 'plant' is None"),
+        ("reconstruction", None, "field 'reconstruction' is None"),
+        ("arrays", {"x1": [3, 200]}, "field 'arrays.command' is missing"),
+        ("npz_sha256", "abc", "field 'npz_sha256' is 'abc'"),
+        ("params_digest", ..., "field 'params_digest' is missing"),
+    ],
+)
+def test_dataset_json_fields_of_the_wrong_type_are_refused(tmp_path, field, value, message):
+    _, meta_path = save_dataset(_dataset(), tmp_path / "d")
+
+    def edit(meta):
+        if value is ...:
+            del meta[field]
+        else:
+            meta[field] = value
+
+    _reseal(meta_path, edit)
+    with pytest.raises(ValueError, match=message) as err:
+        load_dataset(tmp_path / "d")
+    assert str(meta_path) in str(err.value) and "srm train" in str(err.value)
+
+
+def test_dataset_normalisation_and_window_are_checked(tmp_path):
+    _, meta_path = save_dataset(_dataset(), tmp_path / "d")
+    _reseal(meta_path, lambda m: m["normalisation"].update(std=[1.0, 0.0, 1.0]))
+    with pytest.raises(ValueError, match=r"field 'normalisation.std\[1\]' is 0.0"):
+        load_dataset(tmp_path / "d")
+    save_dataset(_dataset(), tmp_path / "d")
+    _reseal(meta_path, lambda m: m["reconstruction"].update(moving_average_window="8"))
+    with pytest.raises(ValueError, match=r"field 'reconstruction\.moving_average_window' is '8'"):
+        load_dataset(tmp_path / "d")
+
+
+def test_non_finite_dataset_arrays_are_refused(tmp_path):
+    from srm.learn.dataset import _sha256
+
+    npz, meta_path = save_dataset(_dataset(), tmp_path / "d")
+    with np.load(npz) as f:
+        arrays = {k: f[k] for k in f.files}
+    arrays["z_star"][0, 3] = np.nan
+    np.savez(npz, **arrays)
+    _reseal(meta_path, lambda m: m.update(npz_sha256=_sha256(npz)))
+    with pytest.raises(ValueError, match="array 'z_star' must hold finite floats"):
+        load_dataset(tmp_path / "d")
