@@ -13,9 +13,9 @@ from pathlib import Path
 from typing import Any
 
 from srm.control.estimators import Estimator, LearnedEstimator
-from srm.learn.dataset import FileCheck, seal_json
 from srm.learn.targets import BranchCentre
 from srm.sysid.plant import PlantModel
+from srm.twin.atomic import FileCheck, seal_json
 from srm.twin.params import SRMParams
 
 IDENTIFICATION = "identification.json"  # srm identify

@@ -17,8 +17,7 @@ from typing import Any
 
 from srm.experiments import files
 from srm.experiments.cli import add_common
-from srm.learn.dataset import FileCheck, seal_json
-from srm.twin.atomic import atomic_write_json
+from srm.twin.atomic import FileCheck, atomic_write_json, seal_json
 from srm.twin.params import SRMParams, load_params
 
 STAGE_OUTPUTS = {

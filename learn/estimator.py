@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 import torch
-from srm.learn.dataset import DIGEST_FIELD, FEATURES, FileCheck, canonical_json, is_sha256
-from srm.twin.atomic import atomic_write
+from srm.learn.dataset import FEATURES
+from srm.twin.atomic import DIGEST_FIELD, FileCheck, atomic_write, canonical_json, is_sha256
 from torch import nn
 
 CHECKPOINT_FORMAT = "srm-lstm-estimator/1"

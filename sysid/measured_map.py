@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 from srm.sysid.staircase import SweepConfig, SweepProtocol
+from srm.twin.atomic import DIGEST_FIELD, FileCheck
 
 INPUT_KINDS = ("command", "moment")  # bar (signed pressure command A) or N m (gamma A)
 INPUT_UNITS = {"command": "bar", "moment": "N m"}
@@ -371,6 +372,12 @@ def load_static_map(path: str | Path) -> StaticMap:
         raise StaticMapError(f"static-map file not found: {path}") from None
     except json.JSONDecodeError as exc:
         raise StaticMapError(f"{path}: not valid JSON ({exc})") from None
+    if isinstance(data, dict) and DIGEST_FIELD in data:
+        # Written by srm identify: refused when changed since; a hand-written loop has no digest.
+        try:
+            data = FileCheck(path, "rerun `srm identify`").verify_digest(data)
+        except ValueError as exc:
+            raise StaticMapError(str(exc)) from None
     if not isinstance(data, dict) or "loop" not in data:
         keys = sorted(data) if isinstance(data, dict) else type(data).__name__
         raise StaticMapError(f"{path}: no 'loop' entry (the srm identify static sweep); got {keys}")

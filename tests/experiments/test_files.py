@@ -318,7 +318,7 @@ def test_manifest_round_trip_and_an_edit_is_refused(tmp_path):
 
 
 def test_manifest_with_a_malformed_entry_is_refused(tmp_path):
-    from srm.learn.dataset import seal_json
+    from srm.twin.atomic import seal_json
 
     atomic_write_json(tmp_path / files.MANIFEST, seal_json({"identify": ["key"]}))
     with pytest.raises(ValueError, match="field 'identify' is \\['key'\\], expected an object"):

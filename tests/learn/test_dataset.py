@@ -313,8 +313,7 @@ def test_batched_runs_equal_single_twin_runs_bit_for_bit():
 def _reseal(meta_path, edit) -> None:
     """Apply ``edit`` to the metadata and write it with a matching digest (a consistent file,
     made wrongly), so that the field checks, not the digest, are what refuse it."""
-    from srm.learn.dataset import seal_json
-    from srm.twin.atomic import atomic_write_json
+    from srm.twin.atomic import atomic_write_json, seal_json
 
     meta = json.loads(meta_path.read_text())
     edit(meta)
@@ -336,7 +335,7 @@ def test_the_dataset_json_carries_a_digest_of_everything_else(tmp_path):
     _, meta_path = save_dataset(_dataset(), tmp_path / "d")
     meta = json.loads(meta_path.read_text())
     assert list(meta)[-2:] == ["npz_sha256", "content_sha256"]
-    from srm.learn.dataset import content_digest
+    from srm.twin.atomic import content_digest
 
     assert meta.pop("content_sha256") == content_digest(meta)
 

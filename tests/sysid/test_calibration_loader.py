@@ -179,6 +179,18 @@ def test_identification_json_loop_entry(tmp_path):
     np.testing.assert_array_equal(desc.x1, x_dn[::-1])
 
 
+def test_an_edited_identification_json_loop_is_refused(tmp_path):
+    from srm.twin.atomic import seal_json
+
+    up, x_up, x_dn = _loop()
+    loop = {"command": up.tolist(), "x1_ascending": x_up.tolist(), "x1_descending": x_dn.tolist()}
+    sealed = seal_json({"damping": 1e-5, "loop": loop})
+    assert load_static_map(_write(tmp_path, json.dumps(sealed), "sealed.json")).x1.size
+    sealed["loop"]["x1_ascending"][1] += 1e-3
+    with pytest.raises(StaticMapError, match="does not match its content_sha256"):
+        load_static_map(_write(tmp_path, json.dumps(sealed), "edited.json"))
+
+
 def test_identification_json_without_a_loop_or_with_bad_entries(tmp_path):
     path = _write(tmp_path, json.dumps({"damping": 1e-5}), "identification.json")
     with pytest.raises(StaticMapError, match="no 'loop' entry"):
