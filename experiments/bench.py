@@ -215,6 +215,43 @@ def bench_realtime_open_loop(params: SRMParams, *, seconds: float) -> float:
     return seconds / (time.perf_counter() - t0)
 
 
+def _rss_mb() -> float:
+    """Resident set size of this process now (MB), from /proc (Linux); NaN elsewhere."""
+    try:
+        pages = int(Path("/proc/self/statm").read_text().split()[1])
+    except (OSError, IndexError, ValueError):
+        return math.nan
+    return pages * os.sysconf("SC_PAGE_SIZE") / 1e6
+
+
+def bench_soak(params: SRMParams, *, seconds: float) -> dict[str, float]:
+    """The twin stepped for ``seconds`` of simulated time (a random command per sample, the truth
+    read every sample, nothing kept): the RSS growth after the first simulated minute, which a
+    leak in the twin, the plugin or the sensor would make grow with time."""
+    twin = Twin(params, seed=0)
+    rate = params.sensor.rate
+    rng = np.random.default_rng(2)
+    minute = round(60.0 * rate)
+    n = max(round(seconds * rate), 2 * minute)
+    rss = []
+    t0 = time.perf_counter()
+    for k in range(n):
+        twin.step(float(rng.uniform(-2.0, 2.0)))
+        twin.truth()
+        if (k + 1) % minute == 0:
+            rss.append(_rss_mb())
+    wall = time.perf_counter() - t0
+    simulated = n / rate
+    growth = rss[-1] - rss[0]
+    return {
+        "soak_simulated_s": simulated,
+        "soak_realtime_factor": simulated / wall,
+        "soak_rss_mb": rss[-1],
+        "soak_rss_growth_mb": growth,
+        "soak_rss_growth_mb_per_hour": growth * 3600.0 / (simulated - 60.0),
+    }
+
+
 def time_controller_step(controller: Any, reference: Any, *, repeats: int = 5) -> float:
     """Wall time of one ``TrackingController`` step (us, best of ``repeats`` passes over
     ``reference``), fed the reference plus a 0.01 rad offset as the measurement so that every
@@ -425,6 +462,7 @@ def run(args: argparse.Namespace) -> int:
         ("controller", lambda: bench_controller(params, repeats=2 if quick else 5)),
         ("training", lambda: bench_training(epochs=20 if quick else 200)),
         ("links", lambda: bench_links(params, samples=5 if quick else 25, repeats=3)),
+        ("soak", lambda: bench_soak(params, seconds=120.0 if quick else 3600.0)),
     ]
     if args.full:
         stages.append(("reproduce", lambda: bench_reproduce_full(Path(args.out))))
