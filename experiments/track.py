@@ -107,44 +107,108 @@ def rmse_row(result: ClosedLoopResult) -> dict[str, float]:
     return {seg: result.rmse(None if seg == "all" else seg) for seg in SEGMENTS}
 
 
-def findings(tables: dict[str, dict[str, dict[str, float]]]) -> list[dict[str, Any]]:
-    """The paper's findings, each with whether the twin reproduces it."""
-    t4, t10 = tables["ki_4"], tables["ki_10"]
-    mm = t4["multi_modal"]
-    out = [
-        {
-            "finding": "multi-modal (k_I = 4) cuts the sine RMSE below the baseline's, at k_I = 4",
-            "reproduced": mm["sine"] < t4["baseline"]["sine"],
-        },
-        {
-            "finding": "multi-modal (k_I = 4) cuts the sine RMSE below the baseline's, at k_I = 10",
-            "reproduced": mm["sine"] < t10["baseline"]["sine"],
-        },
-        {
-            "finding": f"multi-modal keeps the step RMSE within {STEP_CLOSE:.0%} of the baseline's "
-            "(k_I = 4)",
-            "reproduced": mm["step"] <= (1 + STEP_CLOSE) * t4["baseline"]["step"],
-        },
-        {
-            "finding": "the high-omega scheme degrades step tracking against the baseline "
-            "(k_I = 4 and 10)",
-            "reproduced": t4["high_omega"]["step"] > t4["baseline"]["step"]
-            and t10["high_omega"]["step"] > t10["baseline"]["step"],
-        },
-        {
-            "finding": "the low-omega scheme beats the baseline on both segments (k_I = 4)",
-            "reproduced": t4["low_omega"]["step"] < t4["baseline"]["step"]
-            and t4["low_omega"]["sine"] < t4["baseline"]["sine"],
-        },
-    ]
+def run_status(result: ClosedLoopResult) -> dict[str, Any]:
+    """How a run ended, for results.json: diverged (and when), samples run, actuator saturation."""
+    return {
+        "diverged": bool(result.diverged),
+        "stopped_at_s": float(result.t[-1]) if result.diverged and result.t.size else None,
+        "samples": int(result.t.size),
+        "saturated_fraction": result.saturated_fraction,
+    }
+
+
+# The finding statuses: a finding is "reproduced" or "not reproduced" only when every number it
+# compares was measured (finite, from a run that completed); otherwise it "failed", with why.
+REPRODUCED, NOT_REPRODUCED, FAILED = "reproduced", "not reproduced", "failed"
+Cell = tuple[str, str, str]  # (table, scheme, segment)
+
+
+def _finding(
+    text: str,
+    cells: tuple[Cell, ...],
+    holds: Any,
+    tables: dict[str, dict[str, dict[str, float]]],
+    runs: dict[str, dict[str, dict[str, Any]]] | None,
+) -> dict[str, Any]:
+    why = []
+    for key, scheme, seg in cells:
+        label = f"{key}/{scheme}"
+        status = (runs or {}).get(key, {}).get(scheme)
+        if status is not None and status["diverged"]:
+            when = status.get("stopped_at_s")
+            at = f" at t = {when:.2f} s" if when is not None else ""
+            msg = f"{label} diverged{at}"
+        elif not math.isfinite(v := tables[key][scheme][seg]):
+            msg = f"{label} {seg} RMSE is {v} (not measured)"
+        else:
+            continue
+        if msg not in why:
+            why.append(msg)
+    out: dict[str, Any] = {"finding": text}
+    if why:
+        out |= {"reproduced": False, "status": FAILED, "why": "; ".join(why)}
+    else:
+        ok = bool(holds(*(tables[k][s][g] for k, s, g in cells)))
+        out |= {"reproduced": ok, "status": REPRODUCED if ok else NOT_REPRODUCED}
+    out["depends_on"] = [f"{k}/{s}/{g}" for k, s, g in cells]
     return out
 
 
+def findings(
+    tables: dict[str, dict[str, dict[str, float]]],
+    runs: dict[str, dict[str, dict[str, Any]]] | None = None,
+) -> list[dict[str, Any]]:
+    """The paper's findings, each with whether the twin reproduces it: ``status`` "reproduced",
+    "not reproduced", or "failed" (with ``why``) where a number it compares is not finite or its
+    run diverged (``runs``: ``run_status`` per table and scheme); ``reproduced`` is True only for
+    "reproduced"."""
+    mm4 = ("ki_4", "multi_modal")
+    b4, b10 = ("ki_4", "baseline"), ("ki_10", "baseline")
+    h4, h10, l4 = ("ki_4", "high_omega"), ("ki_10", "high_omega"), ("ki_4", "low_omega")
+    specs = [
+        (
+            "multi-modal (k_I = 4) cuts the sine RMSE below the baseline's, at k_I = 4",
+            ((*mm4, "sine"), (*b4, "sine")),
+            lambda mm, base: mm < base,
+        ),
+        (
+            "multi-modal (k_I = 4) cuts the sine RMSE below the baseline's, at k_I = 10",
+            ((*mm4, "sine"), (*b10, "sine")),
+            lambda mm, base: mm < base,
+        ),
+        (
+            f"multi-modal keeps the step RMSE within {STEP_CLOSE:.0%} of the baseline's (k_I = 4)",
+            ((*mm4, "step"), (*b4, "step")),
+            lambda mm, base: mm <= (1 + STEP_CLOSE) * base,
+        ),
+        (
+            "the high-omega scheme degrades step tracking against the baseline (k_I = 4 and 10)",
+            ((*h4, "step"), (*b4, "step"), (*h10, "step"), (*b10, "step")),
+            lambda h4_, b4_, h10_, b10_: h4_ > b4_ and h10_ > b10_,
+        ),
+        (
+            "the low-omega scheme beats the baseline on both segments (k_I = 4)",
+            ((*l4, "step"), (*b4, "step"), (*l4, "sine"), (*b4, "sine")),
+            lambda ls, bs, lsi, bsi: ls < bs and lsi < bsi,
+        ),
+    ]
+    return [_finding(text, cells, holds, tables, runs) for text, cells, holds in specs]
+
+
 def reduction(new: float, base: float) -> float:
-    return 1.0 - new / base if math.isfinite(new) and math.isfinite(base) else math.nan
+    measured = math.isfinite(new) and math.isfinite(base) and base != 0
+    return 1.0 - new / base if measured else math.nan
+
+
+def _cell(value: float | None, status: dict[str, Any] | None) -> str:
+    """A table value as measured, or why there is none (results.json holds null for both)."""
+    if value is not None and math.isfinite(value):
+        return f"{value:.3e}"
+    return "diverged" if status is not None and status["diverged"] else "not measured"
 
 
 def results_markdown(results: dict[str, Any]) -> str:
+    runs = results.get("runs", {})
     lines = ["# Tracking RMSE (rad) on the twin, beside the paper", ""]
     for key, ki, schemes in RUNS:
         lines += [
@@ -155,10 +219,29 @@ def results_markdown(results: dict[str, Any]) -> str:
         ]
         for seg in SEGMENTS:
             cells = [
-                f"{results['tables'][key][s][seg]:.3e} / {PAPER[key][s][seg]:.3e}" for s in schemes
+                f"{_cell(results['tables'][key][s][seg], runs.get(key, {}).get(s))} / "
+                f"{PAPER[key][s][seg]:.3e}"
+                for s in schemes
             ]
             lines.append(f"| {seg} | " + " | ".join(cells) + " |")
         lines.append("")
+    # Only what did not run cleanly is listed: a diverged run and actuator saturation.
+    notes = []
+    for key, by in runs.items():
+        for scheme, st in by.items():
+            if st["diverged"]:
+                at = st.get("stopped_at_s")
+                when = f" at t = {at:.2f} s" if at is not None else ""
+                notes.append(
+                    f"- {key}/{scheme}: DIVERGED{when}, stopped after {st['samples']} samples"
+                )
+            elif st["saturated_fraction"] > 0:
+                notes.append(
+                    f"- {key}/{scheme}: the actuator saturated on "
+                    f"{st['saturated_fraction']:.1%} of the samples"
+                )
+    if notes:
+        lines += ["## Runs that diverged or saturated", "", *notes, ""]
     red = results["reductions"]
     lines += [
         "## Multi-modal sine RMSE reduction against the baseline",
@@ -168,16 +251,19 @@ def results_markdown(results: dict[str, Any]) -> str:
     ]
     for k in ("ki_4", "ki_10"):
         name = f"multi_modal_vs_baseline_sine_{k}"
+        v = red[name]
+        twin = f"{v:.1%}" if v is not None and math.isfinite(v) else "failed (not measured)"
         lines.append(
-            f"| baseline {k.replace('ki_', 'k_I = ')} | {red[name]:.1%} | "
-            f"{PAPER['reductions'][name]:.1%} |"
+            f"| baseline {k.replace('ki_', 'k_I = ')} | {twin} | {PAPER['reductions'][name]:.1%} |"
         )
     lines += ["", "## The paper's findings on the twin", ""]
     for f in results["findings"]:
-        lines.append(
-            f"- [{'x' if f['reproduced'] else ' '}] {f['finding']}: "
-            f"{'reproduced' if f['reproduced'] else 'NOT reproduced'}"
-        )
+        status = f.get("status", REPRODUCED if f["reproduced"] else NOT_REPRODUCED)
+        if status == FAILED:
+            lines.append(f"- [ ] {f['finding']}: FAILED ({f['why']})")
+        else:
+            word = "reproduced" if status == REPRODUCED else "NOT reproduced"
+            lines.append(f"- [{'x' if status == REPRODUCED else ' '}] {f['finding']}: {word}")
     est = results["estimators"]
     lines += [
         "",
@@ -188,7 +274,14 @@ def results_markdown(results: dict[str, Any]) -> str:
         "",
     ]
     for band, row in est.items():
-        lines.append(f"- {band}: {row['nrmse_vs_true_z_rel']:.3f} ({row['nrmse_vs_true_z']:.3f})")
+        st = runs.get("ki_4", {}).get(band)
+        rel, raw = row["nrmse_vs_true_z_rel"], row["nrmse_vs_true_z"]
+        if st is not None and st["diverged"]:
+            lines.append(f"- {band}: failed (its k_I = 4 run diverged)")
+        elif all(v is not None and math.isfinite(v) for v in (rel, raw)):
+            lines.append(f"- {band}: {rel:.3f} ({raw:.3f})")
+        else:
+            lines.append(f"- {band}: not measured (z_true is constant or not finite)")
     cfg = results["config"]
     lines += [
         "",
@@ -248,6 +341,7 @@ def run_tracking(
         if keep:
             recorded = (result, loop_plant)
     tables = {key: {s: rmse_row(r) for s, r in by.items()} for key, by in runs.items()}
+    statuses = {key: {s: run_status(r) for s, r in by.items()} for key, by in runs.items()}
     red = {
         f"multi_modal_vs_baseline_sine_{k}": reduction(
             tables["ki_4"]["multi_modal"]["sine"], tables[k]["baseline"]["sine"]
@@ -266,8 +360,9 @@ def run_tracking(
         "tables": tables,
         "estimators": est_rows,
         "reductions": red,
-        "findings": findings(tables),
+        "findings": findings(tables, statuses),
         "diverged": [f"{k}/{s}" for k, by in runs.items() for s, r in by.items() if r.diverged],
+        "runs": statuses,
         "paper": PAPER,
         "config": {
             "control_rate": rate,

@@ -143,9 +143,25 @@ class BranchCentre:
     def __post_init__(self) -> None:
         x1, z = np.asarray(self.x1, float), np.asarray(self.z, float)
         if x1.ndim != 1 or x1.shape != z.shape or x1.size < 2:
-            raise ValueError(f"BranchCentre needs two equal 1-D tables, got {x1.shape}, {z.shape}")
-        if not np.all(np.diff(x1) > 0):
-            raise ValueError("BranchCentre.x1 must increase strictly")
+            raise ValueError(
+                "BranchCentre needs two 1-D tables x1, z of the same length >= 2, got shapes "
+                f"{x1.shape}, {z.shape}"
+            )
+        # A NaN or inf entry makes z_c, and every z_true_rel score against it, non-finite.
+        for name, v in (("x1", x1), ("z", z)):
+            bad = np.flatnonzero(~np.isfinite(v))
+            if bad.size:
+                raise ValueError(
+                    f"BranchCentre.{name}[{bad[0]}] = {float(v[bad[0]])!r} is not allowed: every "
+                    f"entry must be finite ({'rad' if name == 'x1' else 'N m'})"
+                )
+        step = np.diff(x1)
+        if not np.all(step > 0):
+            k = int(np.flatnonzero(~(step > 0))[0])
+            raise ValueError(
+                f"BranchCentre.x1 must increase strictly, got x1[{k}] = {float(x1[k])!r} then "
+                f"x1[{k + 1}] = {float(x1[k + 1])!r}"
+            )
         object.__setattr__(self, "x1", x1)
         object.__setattr__(self, "z", z)
 
@@ -155,7 +171,12 @@ class BranchCentre:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> BranchCentre:
         try:
-            return cls(x1=np.asarray(data["x1"], float), z=np.asarray(data["z"], float))
+            x1, z = data["x1"], data["z"]
+            if not isinstance(x1, list | tuple) or not isinstance(z, list | tuple):
+                raise TypeError("'x1' and 'z' must be lists of numbers")
+            if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in (*x1, *z)):
+                raise TypeError("'x1' and 'z' must hold numbers only")
+            return cls(x1=np.asarray(x1, float), z=np.asarray(z, float))
         except (KeyError, TypeError) as exc:
             raise ValueError(f"not a branch centre table: missing or malformed {exc}") from None
 

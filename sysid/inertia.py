@@ -8,6 +8,7 @@ centrifugal moment dM/dx1 x2^2 / 2 (``srm.sysid.plant.PlantModel.C``).
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -64,9 +65,24 @@ class RodInertia:
     _table: tuple[np.ndarray, np.ndarray] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        for name in ("mass_per_length", "length"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"RodInertia.{name} must be > 0, got {getattr(self, name)}")
+        # hat M must be a finite positive inertia, or eq. 6 divides by nothing and every model
+        # torque is non-finite; a finite input can still overflow L^3 (checked on the table).
+        units = {"mass_per_length": "kg/m", "length": "m", "rotary_per_length": "kg m"}
+        for name, unit in units.items():
+            v = getattr(self, name)
+            positive = name != "rotary_per_length"
+            ok = (
+                not isinstance(v, bool)
+                and isinstance(v, numbers.Real)
+                and math.isfinite(v)
+                and (v > 0 if positive else v >= 0)
+            )
+            if not ok:
+                allowed = "(0, inf)" if positive else "[0, inf)"
+                raise ValueError(
+                    f"RodInertia.{name} = {v!r} is out of range: allowed a finite number in "
+                    f"{allowed} {unit}"
+                )
         grid = np.linspace(-_TABLE_RANGE, _TABLE_RANGE, _TABLE_POINTS)
         values = cc_inertia(
             grid,
@@ -74,6 +90,12 @@ class RodInertia:
             length=self.length,
             rotary_per_length=self.rotary_per_length,
         )
+        if not np.all(np.isfinite(values)) or not np.all(values > 0):
+            raise ValueError(
+                f"RodInertia: hat M(x1) = mu L^3 (...) is not a finite positive inertia for "
+                f"mass_per_length = {self.mass_per_length!r} kg/m, length = {self.length!r} m, "
+                f"rotary_per_length = {self.rotary_per_length!r} kg m (allowed: finite, > 0)"
+            )
         object.__setattr__(self, "_table", (grid, values))
 
     def M(self, x1: np.ndarray | float) -> np.ndarray:

@@ -7,7 +7,10 @@ from the CC rod of the nominal geometry and mass (``srm.sysid.inertia``).
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import math
+import numbers
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -15,10 +18,11 @@ import numpy as np
 from srm.sysid.damping import DAMPING_METHODS, DampingResult, identify_damping
 from srm.sysid.decay import DecayConfig
 from srm.sysid.inertia import RodInertia, nominal_inertia
-from srm.sysid.signals import BlackBox, default_twin
+from srm.sysid.signals import BlackBox, IdentificationError, default_twin
 from srm.sysid.staircase import SweepConfig, SweepResult, fit_loop, static_sweep
 from srm.sysid.static_map import RestorativeFit, RestorativeMap
 from srm.twin.params import SRMParams
+from srm.twin.twin import SimulationDiverged
 
 
 @dataclass(frozen=True)
@@ -57,18 +61,88 @@ class PlantModel:
             },
         }
 
+    def __post_init__(self) -> None:
+        _check_damping(self.damping)
+
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> PlantModel:
+        """The plant model of ``to_dict`` (identification.json's ``plant``), every value checked:
+        hat D finite and > 0, hat M's rod finite and > 0, hat R's coefficients finite."""
+        if not isinstance(data, dict):
+            raise ValueError(f"not a plant model: expected a mapping, got {type(data).__name__}")
         try:
-            inertia = RodInertia(**data["inertia"])
-            r = data["restorative"]
-            restorative = RestorativeMap(a=tuple(r["a"]), b=tuple(r["b"]), c=float(r["c"]))
-            damping = float(data["damping"])
+            inertia_data, r = data["inertia"], data["restorative"]
+            damping = data["damping"]
+            if not isinstance(inertia_data, dict) or not isinstance(r, dict):
+                raise TypeError("'inertia' and 'restorative' must be mappings")
+            a, b, c = r["a"], r["b"], r["c"]
+            if not isinstance(a, list | tuple) or not isinstance(b, list | tuple):
+                raise TypeError("'restorative.a' and 'restorative.b' must be lists")
         except (KeyError, TypeError) as exc:
             raise ValueError(f"not a plant model: missing or malformed entry {exc}") from None
-        if not damping > 0:
-            raise ValueError(f"plant model damping must be > 0, got {damping}")
-        return cls(inertia=inertia, damping=damping, restorative=restorative)
+        _check_damping(damping)
+        try:
+            inertia = RodInertia(**inertia_data)
+        except TypeError as exc:
+            raise ValueError(f"not a plant model: malformed plant.inertia ({exc})") from None
+        except ValueError as exc:
+            raise ValueError(f"plant.inertia: {exc}") from None
+        try:
+            _check_number("plant.restorative.c", c)
+            restorative = RestorativeMap(a=tuple(a), b=tuple(b), c=float(c))
+        except ValueError as exc:
+            raise ValueError(f"plant.restorative: {exc}") from None
+        return cls(inertia=inertia, damping=float(damping), restorative=restorative)
+
+
+def _check_number(name: str, value: Any) -> None:
+    """A real, finite number (JSON's NaN and Infinity parse to floats, strings are refused)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
+        raise ValueError(f"{name} = {value!r} is not allowed: it must be a finite number")
+
+
+def _check_damping(value: Any) -> None:
+    # hat D enters eq. 6 and eq. 5 in every sample: an infinite or non-positive one makes every
+    # closed-loop torque meaningless (the paper's D is identified > 0 from a decay).
+    ok = (
+        not isinstance(value, bool)
+        and isinstance(value, numbers.Real)
+        and math.isfinite(value)
+        and value > 0
+    )
+    if not ok:
+        raise ValueError(
+            f"plant.damping (hat D) = {value!r} is out of range: allowed a finite number in "
+            "(0, inf) N m s/rad"
+        )
+
+
+class TwinDivergedError(IdentificationError):
+    """The twin diverged during an identification experiment: its parameters, not the
+    identification, need a look (a ValueError, so ``srm identify`` prints it as an error)."""
+
+
+# What makes the twin's physics diverge, in the order worth checking.
+DIVERGENCE_SUSPECTS = (
+    "simulation.timestep",
+    "the hysteresis parameters (hysteresis.yield_curvature, bw_A, bw_n, bw_beta, "
+    "pi_thresholds, pi_weights, stiffness_ratio)",
+    "the stiffness (material.youngs_modulus, stiffness_quadratic, stiffness_cubic)",
+)
+
+
+@contextmanager
+def _diverged_as_error(experiment: str) -> Iterator[None]:
+    """Turn the twin's SimulationDiverged in ``experiment`` into one clear error that names it,
+    when, and what to check; the traceback of a diverged physics step says none of that."""
+    try:
+        yield
+    except SimulationDiverged as exc:
+        raise TwinDivergedError(
+            f"the twin diverged during {experiment} at t = {exc.time:.4f} s after its reset "
+            f"({str(exc).split('; restored')[0]}). Check {', '.join(DIVERGENCE_SUSPECTS[:-1])} and "
+            f"{DIVERGENCE_SUSPECTS[-1]} in the parameter file."
+        ) from None
 
 
 @dataclass(frozen=True)
@@ -100,17 +174,19 @@ def identify(
         raise ValueError(f"damping_method must be one of {DAMPING_METHODS}, got {damping_method!r}")
     factory = twin_factory or default_twin
     inertia = nominal_inertia(params)
-    loop = static_sweep(
-        factory(params, seed), sample_rate=params.sensor.rate, config=sweep, progress=progress
-    )
+    with _diverged_as_error("the quasi-static staircase (hat R, paper II.C.2)"):
+        loop = static_sweep(
+            factory(params, seed), sample_rate=params.sensor.rate, config=sweep, progress=progress
+        )
     fit = fit_loop(loop)
-    damping = identify_damping(
-        params,
-        inertia,
-        fit.map if damping_method == "stiffness" else None,
-        seed=seed + 1,
-        config=decay,
-        twin_factory=factory,
-    )
+    with _diverged_as_error("the free decay (hat D, paper II.C.1)"):
+        damping = identify_damping(
+            params,
+            inertia,
+            fit.map if damping_method == "stiffness" else None,
+            seed=seed + 1,
+            config=decay,
+            twin_factory=factory,
+        )
     plant = PlantModel(inertia=inertia, damping=damping.damping, restorative=fit.map)
     return Identification(plant=plant, damping=damping, sweep=loop, restorative=fit)

@@ -9,6 +9,8 @@ continuous at 0. Its value, slope and fit live here and nowhere else.
 
 from __future__ import annotations
 
+import math
+import numbers
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -43,6 +45,17 @@ class RestorativeMap:
             raise ValueError(
                 f"expected 5 coefficients per branch, got {len(self.a)} and {len(self.b)}"
             )
+        # A NaN or inf coefficient makes every model-based torque non-finite: every closed-loop
+        # run then diverges, and comparisons of their RMSEs mean nothing. Refused here, where both
+        # the fit and identification.json's loader build the map.
+        for name, coeffs in (("a", self.a), ("b", self.b), ("c", (self.c,))):
+            for k, v in enumerate(coeffs, start=1):
+                if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v):
+                    label = "c" if name == "c" else f"{name}[{k - 1}] ({name}{k})"
+                    raise ValueError(
+                        f"restorative map (hat R, eq. 2) coefficient {label} = {v!r} is not "
+                        "allowed: it must be a finite number (N m/rad^k), in (-inf, inf)"
+                    )
 
     def _horner_coeffs(self, negative: bool) -> tuple[float, ...]:
         """(a5, ..., a1, c) or (b5, ..., b1, c): highest power first."""

@@ -22,16 +22,53 @@ class ParameterError(ValueError):
     """A parameter file holds an unknown key, a wrong type or a value outside its allowed range."""
 
 
-def _f(lo: float, hi: float, *, lo_open: bool = False, unit: str = "") -> Any:
-    return field(metadata={"range": (lo, hi), "lo_open": lo_open, "unit": unit})
+def _f(lo: float, hi: float, *, lo_open: bool = False, unit: str = "", why: str = "") -> Any:
+    """A range-checked field; ``why`` is the physical argument for the range, told in the error."""
+    return field(metadata={"range": (lo, hi), "lo_open": lo_open, "unit": unit, "why": why})
+
+
+# Physical bounds. Each is wide against any soft manipulator, and narrow enough that every
+# derived quantity (L^3, r^4, E I / ds, 1/q_y, the run time) stays finite and sane in doubles.
+_LENGTH_WHY = (
+    "a soft manipulator segment between 1 mm and 10 m; beyond, the rod's L^3 inertia and "
+    "E I / ds stiffness leave any physical scale, and at 1e300 m the float range"
+)
+_RADIUS_WHY = "a section between 0.1 mm (micro-catheter) and 1 m across, in metres"
+# N: the first bending mode has converged to 0.1% by N = 10..80 (README, "The twin, measured"),
+# so more links buy nothing the 25 Hz sensor sees, while a chain step costs ~N^2 (measured: N =
+# 20, 80, 160, 320 give 107, 14, 3.2, 0.6 simulated s per wall s). N = 100 is ~25x the default's
+# cost (srm identify in minutes); N = 400 is ~400x (srm identify --quick in hours).
+MAX_LINKS = 100
+_LINKS_WHY = (
+    "the first bending mode has converged to 0.1% by N = 10..80, and a step costs ~N^2: N = 100 "
+    "runs ~25x slower than the default N = 20, N = 400 ~400x (srm identify in hours)"
+)
+_TIMESTEP_WHY = (
+    "at least 10 us: below, one 25 Hz sample takes over 4000 physics steps; at most 10 ms, "
+    "which the stiff chain's discrete integrator supports"
+)
+# The element's dimensionless coefficients (Bouc-Wen A, beta_i; Prandtl-Ishlinskii weights) are
+# of order one: u saturates at (A / psi)^(1/n). |coefficient| <= 10 keeps |u|^n psi and the
+# explicit per-step update u += dq/q_y (A - |u|^n psi) finite and stable (1e300 overflows at once).
+MAX_ELEMENT_COEFF = 10.0
+# Curvature scales of the element (Bouc-Wen yield curvature, Prandtl-Ishlinskii thresholds):
+# a radius of curvature between 0.1 mm and 100 m, i.e. a yield strain kappa r of ~1e-4 and more
+# on a centimetre section. Below, q_y = kappa ds heads for the float floor and 1/q_y blows the
+# explicit update up (1e-300 diverges in the first step).
+_CURVATURE_WHY = (
+    "a yield radius of curvature between 0.1 mm and 100 m; below 1e-2 1/m, q_y = kappa ds "
+    "heads for the float floor and 1/q_y makes the explicit element update diverge"
+)
+CURVATURE_RANGE = (1e-2, 1e4)  # 1/m
+MAX_PI_OPERATORS = 64  # stop operators per joint: each is state and work in every physics step
 
 
 @dataclass(frozen=True)
 class Geometry:
-    length: float = _f(0.0, INF, lo_open=True, unit="m")
-    outer_radius: float = _f(0.0, INF, lo_open=True, unit="m")
-    chamber_radius: float = _f(0.0, INF, lo_open=True, unit="m")
-    chamber_offset: float = _f(0.0, INF, lo_open=True, unit="m")
+    length: float = _f(1e-3, 10.0, lo_open=True, unit="m", why=_LENGTH_WHY)
+    outer_radius: float = _f(1e-4, 1.0, lo_open=True, unit="m", why=_RADIUS_WHY)
+    chamber_radius: float = _f(1e-5, 1.0, lo_open=True, unit="m", why=_RADIUS_WHY)
+    chamber_offset: float = _f(0.0, 1.0, lo_open=True, unit="m", why=_RADIUS_WHY)
     n_chambers: int = _f(3, 64)
     n_groups: int = _f(3, 3)
 
@@ -40,6 +77,15 @@ class Geometry:
             raise ParameterError(
                 "geometry.chamber_offset + chamber_radius must be < outer_radius, got "
                 f"{self.chamber_offset} + {self.chamber_radius} >= {self.outer_radius}"
+            )
+        # Chambers on one circle must not overlap: the section area and I (which subtract each
+        # hole once) would otherwise undercount, and can turn negative (a negative mass).
+        gap = self.chamber_offset * math.sin(math.pi / self.n_chambers)
+        if self.chamber_radius >= gap:
+            raise ParameterError(
+                "geometry.chamber_radius must be < chamber_offset x sin(pi / n_chambers) = "
+                f"{gap:.4g} m (the {self.n_chambers} chambers must not overlap), "
+                f"got {self.chamber_radius}"
             )
         if self.n_chambers % self.n_groups:
             raise ParameterError(
@@ -50,9 +96,19 @@ class Geometry:
 
 @dataclass(frozen=True)
 class Material:
-    density: float = _f(0.0, INF, lo_open=True, unit="kg/m^3")
-    youngs_modulus: float = _f(0.0, INF, lo_open=True, unit="Pa")
-    damping: float = _f(0.0, INF, lo_open=True, unit="N m s/rad")
+    density: float = _f(
+        1.0, 1.0e5, unit="kg/m^3", why="from a foam (about air's 1 kg/m^3) to above osmium's 2.3e4"
+    )
+    youngs_modulus: float = _f(
+        1.0e2, 1.0e12, unit="Pa", why="from a soft hydrogel (about 1 kPa) to diamond (about 1 TPa)"
+    )
+    damping: float = _f(
+        0.0,
+        1.0e3,
+        lo_open=True,
+        unit="N m s/rad",
+        why="1 kN m per rad/s is a damper far beyond any soft manipulator's bending",
+    )
     stiffness_quadratic: float = _f(-1.0, 1.0)
     stiffness_cubic: float = _f(0.0, 10.0)
 
@@ -64,8 +120,8 @@ class Mounting:
 
 @dataclass(frozen=True)
 class Simulation:
-    n_links: int = _f(4, 400)
-    timestep: float = _f(0.0, 0.01, lo_open=True, unit="s")
+    n_links: int = _f(4, MAX_LINKS, why=_LINKS_WHY)
+    timestep: float = _f(1e-5, 0.01, unit="s", why=_TIMESTEP_WHY)
     compensate_numerical_damping: bool
 
 
@@ -91,7 +147,7 @@ HYSTERESIS_TYPES = ("bouc_wen", "prandtl_ishlinskii", "none")
 class Hysteresis:
     type: str
     stiffness_ratio: float = _f(0.0, 0.9)
-    yield_curvature: float = _f(0.0, INF, lo_open=True, unit="1/m")
+    yield_curvature: float = _f(*CURVATURE_RANGE, unit="1/m", why=_CURVATURE_WHY)
     bw_A: float = _f(0.0, 10.0, lo_open=True)
     bw_n: float = _f(1.0, 4.0)
     bw_beta: tuple[float, ...]
@@ -107,6 +163,12 @@ class Hysteresis:
             raise ParameterError(
                 f"hysteresis.bw_beta must hold 7 values (beta_0..beta_6), got {len(self.bw_beta)}"
             )
+        if any(abs(b) > MAX_ELEMENT_COEFF for b in self.bw_beta):
+            raise ParameterError(
+                f"hysteresis.bw_beta = {list(self.bw_beta)} is out of range: allowed |beta_i| <= "
+                f"{MAX_ELEMENT_COEFF:g} (the dimensionless Bouc-Wen coefficients are of order one, "
+                "like A <= 10; larger ones make |u|^n psi overflow the explicit element update)"
+            )
         if self.bw_beta[0] + self.bw_beta[1] - sum(abs(b) for b in self.bw_beta[2:]) <= 0:
             raise ParameterError(
                 "hysteresis.bw_beta must satisfy beta_0 + beta_1 > sum |beta_2..beta_6| "
@@ -121,6 +183,23 @@ class Hysteresis:
             raise ParameterError(
                 "hysteresis.pi_thresholds must be > 0 (1/m) and pi_weights >= 0, got "
                 f"{list(self.pi_thresholds)} and {list(self.pi_weights)}"
+            )
+        if len(self.pi_thresholds) > MAX_PI_OPERATORS:
+            raise ParameterError(
+                f"hysteresis.pi_thresholds holds {len(self.pi_thresholds)} stop operators: allowed "
+                f"1..{MAX_PI_OPERATORS} (each is state and work per joint in every physics step)"
+            )
+        lo, hi = CURVATURE_RANGE
+        if any(not lo <= r <= hi for r in self.pi_thresholds):
+            raise ParameterError(
+                f"hysteresis.pi_thresholds = {list(self.pi_thresholds)} is out of range: allowed "
+                f"[{lo}, {hi}] 1/m ({_CURVATURE_WHY})"
+            )
+        if any(w > MAX_ELEMENT_COEFF for w in self.pi_weights):
+            raise ParameterError(
+                f"hysteresis.pi_weights = {list(self.pi_weights)} is out of range: allowed "
+                f"[0, {MAX_ELEMENT_COEFF:g}] (fractions of the hysteretic stiffness, of order one; "
+                "larger ones make the element's explicit moment overflow or diverge)"
             )
 
 
@@ -251,6 +330,8 @@ def _check_field(section: str, f: dataclasses.Field, value: Any) -> Any:
             isinstance(v, int | float) and not isinstance(v, bool) for v in value
         ):
             raise ParameterError(f"{name} must be a list of numbers, got {value!r}")
+        if not all(math.isfinite(v) for v in value):
+            raise ParameterError(f"{name} must hold finite numbers, got {list(value)!r}")
         return tuple(float(v) for v in value)
     if kind == "int":
         if not isinstance(value, int) or isinstance(value, bool):
@@ -262,11 +343,13 @@ def _check_field(section: str, f: dataclasses.Field, value: Any) -> Any:
     lo, hi = f.metadata["range"]
     lo_open = f.metadata["lo_open"]
     unit = f.metadata["unit"]
+    why = f.metadata.get("why", "")
     bad_lo = value <= lo if lo_open else value < lo
     if bad_lo or value > hi:
         bracket = "(" if lo_open else "["
+        allowed = f"{bracket}{lo}, {hi}] {unit}".rstrip()
         raise ParameterError(
-            f"{name} = {value!r} is out of range: allowed {bracket}{lo}, {hi}] {unit}".rstrip()
+            f"{name} = {value!r} is out of range: allowed {allowed}" + (f" ({why})" if why else "")
         )
     return float(value) if kind == "float" else value
 
