@@ -71,3 +71,63 @@ def test_track_refuses_outputs_of_other_parameters(quick_run, tmp_path):
     other.write_text(dump_toml(load_params().replace(material={"youngs_modulus": 6.0e5})))
     rc = main(["track", "--out", str(quick_run), "--quick", "--params", str(other)])
     assert rc == 2  # a clear error naming the parameters, and no results rewritten
+
+
+def _manifest(out) -> dict:
+    try:
+        return json.loads((out / "manifest.json").read_text())
+    except (FileNotFoundError, json.JSONDecodeError):
+        return {}
+
+
+STAGE_RUNNING = {
+    "train": lambda out: "identify" in _manifest(out) and "train" not in _manifest(out),
+    "track": lambda out: "train" in _manifest(out),
+}
+
+
+def _interrupt_reproduce(out, sig: int, stage: str) -> int:
+    """``srm reproduce --quick`` in a process, sent ``sig`` once ``stage`` runs: its status."""
+    import os
+    import subprocess
+    import sys
+    import time
+
+    cmd = [sys.executable, "-m", "srm.experiments.cli", "reproduce", "--quick", "--seed", "0"]
+    proc = subprocess.Popen(
+        [*cmd, "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
+    )
+    deadline = time.monotonic() + 600
+    try:
+        while not STAGE_RUNNING[stage](out):
+            assert proc.poll() is None, f"finished before {stage}: {proc.stderr.read()}"
+            assert time.monotonic() < deadline, f"{stage} never started"
+            time.sleep(0.05)
+        time.sleep(1.0)  # well inside the stage
+        os.kill(proc.pid, sig)
+        return proc.wait(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("sig", "stage"), [("SIGKILL", "train"), ("SIGINT", "track")])
+def test_an_interrupted_reproduce_reuses_only_complete_stages(
+    quick_run, tmp_path, capsys, sig, stage
+):
+    """A run killed (or interrupted) inside a stage: the rerun reuses the stages that finished,
+    redoes the rest, and gives the uninterrupted run's numbers."""
+    import signal
+
+    out = tmp_path / "interrupted"
+    status = _interrupt_reproduce(out, getattr(signal, sig), stage)
+    assert status == (-signal.SIGKILL if sig == "SIGKILL" else 130)
+    assert not (out / "results.json").exists()
+    assert main(["reproduce", "--out", str(out), "--quick", "--seed", "0"]) == 0
+    printed = capsys.readouterr().out
+    assert "identify: reusing" in printed
+    assert ("train: reusing" in printed) == (stage == "track")
+    done, ref = (json.loads((d / "results.json").read_text()) for d in (out, quick_run))
+    assert done["tables"] == ref["tables"] and done["estimators"] == ref["estimators"]
