@@ -47,7 +47,22 @@ def test_sigterm_is_one_line_and_status_143(tmp_path, monkeypatch, capsys):
     assert signal.getsignal(signal.SIGTERM) is before  # main puts the handler back
 
 
-def test_diverged_twin_is_one_line_status_2_and_no_mujoco_log_in_cwd(tmp_path, monkeypatch, capsys):
+@pytest.fixture(params=["mujoco's file log", "dm_control's handler"])
+def warning_handler(request):
+    """MuJoCo's own handler (it logs to a file) or dm_control's (it routes warnings to absl
+    logging and writes no file): importing dm_control anywhere installs it for the process."""
+    import dm_control.mujoco  # noqa: F401  (installs its handler)
+
+    installed = mujoco.get_mju_user_warning()
+    if request.param == "mujoco's file log":
+        mujoco.set_mju_user_warning(None)
+    yield request.param
+    mujoco.set_mju_user_warning(installed)
+
+
+def test_diverged_twin_is_one_line_status_2_and_no_mujoco_log_in_cwd(
+    tmp_path, monkeypatch, capsys, warning_handler
+):
     from srm.twin.twin import Twin
 
     cwd = tmp_path / "cwd"
@@ -68,7 +83,8 @@ def test_diverged_twin_is_one_line_status_2_and_no_mujoco_log_in_cwd(tmp_path, m
     lines = _stderr_lines(capsys)
     assert len(lines) == 1 and lines[0].startswith("srm train: error: twin diverged"), lines
     assert list(cwd.iterdir()) == []  # no MUJOCO_LOG.TXT in the working directory
-    assert "QVEL" in (out / cli.MUJOCO_LOG).read_text().upper()
+    if warning_handler == "mujoco's file log":
+        assert "QVEL" in (out / cli.MUJOCO_LOG).read_text().upper()
     assert mujoco.MjLogConfig.get().logfile == before  # the global config is put back
 
 
