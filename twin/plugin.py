@@ -30,13 +30,10 @@ the XML text: ``read_declaration(xml)`` and ``strip_plugin_xml(xml)`` need no pl
 from __future__ import annotations
 
 import argparse
-import ctypes
-import functools
 import json
 import os
 import re
 import sys
-import warnings
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from typing import NamedTuple
@@ -49,14 +46,18 @@ import numpy as np
 # srm.twin.hysteresis may still be importing mujoco.
 from srm.twin import hysteresis
 from srm.twin.native import build as native_build
+from srm.twin.native.loader import (
+    PLUGIN_NAME,
+    is_loaded,
+    library_path,
+    load,
+    plugin_slot,
+    unavailable_reason,
+)
 
-PLUGIN_NAME = "srm.hysteresis"
 INSTANCE_NAME = "srm_hysteresis"
 ATTRIBUTES = ("type", "joints", "params")  # config keys, in the plugin's registration order
 DECLARATION_TEXT = "srm_hysteresis:config"  # <custom><text>: the declaration of a stripped model
-DISABLE_ENV = "SRM_NATIVE_PLUGIN"  # "0": never load the plugin (the twin uses the Python element)
-
-_state: dict[str, str | None] = {"library": None, "failure": None}
 
 
 class Declaration(NamedTuple):
@@ -65,77 +66,6 @@ class Declaration(NamedTuple):
     type_name: str
     joint_names: list[str]
     rows: np.ndarray  # (njoint, nparam), as twin.hysteresis.joint_params
-
-
-# --- loading ----------------------------------------------------------------------------------
-@functools.cache
-def _libmujoco() -> ctypes.CDLL:
-    lib = ctypes.CDLL(str(native_build.mujoco_library()))  # the bindings' own, already loaded
-    lib.mjp_getPlugin.restype = ctypes.c_void_p
-    lib.mjp_getPlugin.argtypes = [ctypes.c_char_p, ctypes.POINTER(ctypes.c_int)]
-    return lib
-
-
-def plugin_slot() -> int:
-    """MuJoCo's registration slot of ``srm.hysteresis`` (``mjModel.plugin`` entries), -1 if none."""
-    try:
-        lib = _libmujoco()
-    except (native_build.BuildError, OSError):
-        return -1
-    slot = ctypes.c_int(-1)
-    found = lib.mjp_getPlugin(PLUGIN_NAME.encode(), ctypes.byref(slot))
-    return slot.value if found else -1
-
-
-def is_loaded() -> bool:
-    """Whether ``srm.hysteresis`` is registered with MuJoCo in this process."""
-    return plugin_slot() >= 0
-
-
-def load() -> bool:
-    """Register the plugin built at install time; call before compiling a model that uses it.
-
-    Returns True when the plugin is registered. Where it cannot be (not built for want of a C
-    compiler at install time, built against another mujoco version or an older source, or
-    ``SRM_NATIVE_PLUGIN=0``) returns False and warns once, so the caller falls back to the Python
-    element. Never compiles anything. Also the ``mujoco.plugins`` entry point.
-    """
-    if is_loaded():
-        return True
-    if _state["failure"] is not None:
-        return False
-    library = native_build.library_dir() / native_build.library_name()
-    if os.environ.get(DISABLE_ENV, "1").strip() == "0":
-        reason = f"disabled by {DISABLE_ENV}=0"
-    else:
-        reason = native_build.problem(mujoco.__version__)
-    if reason is None:
-        try:
-            mujoco.mj_loadPluginLibrary(str(library))
-            if is_loaded():
-                _state["library"] = str(library)
-                return True
-            reason = f"{library} registered no plugin {PLUGIN_NAME!r} (see MuJoCo's warning)"
-        except (OSError, mujoco.FatalError) as exc:
-            reason = f"{library} does not load: {exc}"
-    _state["failure"] = reason
-    warnings.warn(
-        f"native hysteresis plugin {PLUGIN_NAME!r} unavailable: {reason}; "
-        "falling back to the Python element of twin.hysteresis",
-        RuntimeWarning,
-        stacklevel=2,
-    )
-    return False
-
-
-def library_path() -> str | None:
-    """The plugin library this process loaded, or None."""
-    return _state["library"]
-
-
-def unavailable_reason() -> str | None:
-    """Why ``load()`` failed in this process, or None (not tried, or loaded)."""
-    return _state["failure"]
 
 
 # --- declaring and reading --------------------------------------------------------------------
@@ -284,7 +214,7 @@ def has_native_instance(model: mujoco.MjModel) -> bool:
 
 def _xml_instances(root: ET.Element) -> list[tuple[ET.Element, ET.Element, ET.Element]]:
     """(extension, plugin, instance) elements of the element's declaration in an MJCF tree."""
-    out = []
+    out: list[tuple[ET.Element, ET.Element, ET.Element]] = []
     for ext in root.iter("extension"):
         for plugin in ext.findall("plugin"):
             if plugin.get("plugin") == PLUGIN_NAME:
@@ -433,7 +363,9 @@ def compile_xml(xml: str, *, native: bool | None = None) -> Compiled:
         return Compiled(mujoco.MjModel.from_xml_string(xml), None, False)
     use = native is not False and load()
     if native is True and not use:
-        raise RuntimeError(f"native = True, but {PLUGIN_NAME} is unavailable: {_state['failure']}")
+        raise RuntimeError(
+            f"native = True, but {PLUGIN_NAME} is unavailable: {unavailable_reason()}"
+        )
     text = xml if use else strip_plugin_xml(xml)
     return Compiled(mujoco.MjModel.from_xml_string(text), declaration, use)
 

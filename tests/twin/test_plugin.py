@@ -805,12 +805,15 @@ def test_a_library_of_another_mujoco_version_is_refused_once(native, tmp_path):
 
 
 def test_an_installed_entry_point_registers_the_plugin_on_import_mujoco(native, tmp_path):
-    # what `pip install` of the project gives (pyproject: [project.entry-points."mujoco.plugins"]
-    # srm_hysteresis = "twin.plugin:load"), so `python -m mujoco.viewer --mjcf=...` sees it
-    dist = tmp_path / "srm_entry_check-0.dist-info"
-    dist.mkdir()
-    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: srm-entry-check\nVersion: 0\n")
-    (dist / "entry_points.txt").write_text("[mujoco.plugins]\nsrm_hysteresis = twin.plugin:load\n")
+    """``pip install`` registers pyproject's ``mujoco.plugins`` entry point, so a bare
+    ``import mujoco`` (``python -m mujoco.viewer --mjcf=...``) loads the plugin."""
+    import importlib.metadata
+    import tomllib
+
+    declared = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["entry-points"]
+    value = declared["mujoco.plugins"]["srm_hysteresis"]
+    installed = {e.name: e.value for e in importlib.metadata.entry_points(group="mujoco.plugins")}
+    assert installed.get("srm_hysteresis") == value
     type_name, rows = CASES["bouc_wen"]
     spec = chain_spec()
     plugin.declare_plugin(spec, type_name, joint_names(), rows)
@@ -821,10 +824,26 @@ def test_an_installed_entry_point_registers_the_plugin_on_import_mujoco(native, 
         model = mujoco.MjModel.from_xml_string(open({str(tmp_path / "chain.xml")!r}).read())
         print("nplugin", model.nplugin)
     """
-    path = os.pathsep.join([str(tmp_path), str(ROOT), os.environ.get("PYTHONPATH", "")])
-    result = _run_python(code, {"PYTHONPATH": path})
+    result = _run_python(code, {})
     assert result.returncode == 0, result.stderr
     assert "nplugin 1" in result.stdout
+
+
+@pytest.mark.parametrize("first", ["srm.twin.plugin", "srm.twin.hysteresis", "srm.twin.twin"])
+def test_importing_the_package_first_loads_the_plugin_without_a_warning(native, first):
+    """The entry point runs while the first import is still importing mujoco: it must not
+    re-enter that half-imported module."""
+    code = f"""
+        import warnings
+        warnings.simplefilter("error")
+        import {first}
+        from srm.twin import plugin
+        print("loaded", plugin.is_loaded())
+    """
+    result = _run_python(code, {})
+    assert result.returncode == 0, result.stderr
+    assert "loaded True" in result.stdout
+    assert "entry point" not in result.stderr
 
 
 # --- cost (measured by srm bench, not asserted) ----------------------------------------------
