@@ -21,9 +21,9 @@ from typing import Any, NamedTuple
 
 import mujoco
 import numpy as np
-from srm.experiments.cli import add_common
+from srm.experiments.cli import add_common, load_common_params
 from srm.twin.atomic import atomic_write_json
-from srm.twin.params import SRMParams, load_params
+from srm.twin.params import SRMParams
 from srm.twin.pneumatics import command_to_pressures
 from srm.twin.twin import Twin
 
@@ -435,7 +435,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    params = load_params(args.params)
+    params = load_common_params(args)
     quick = args.quick
     reps = 3 if quick else 7
     results: dict[str, Any] = {"machine": machine(), "quick": quick}

@@ -22,6 +22,10 @@ from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from types import FrameType
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from srm.twin.params import SRMParams
 
 # subcommand -> (module under experiments/, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -46,7 +50,9 @@ class Terminated(BaseException):
 
 
 def add_common(parser: argparse.ArgumentParser, *, out_default: str | None = None) -> None:
-    """The options every job shares: --out DIR, --quick, --seed N, --params PATH."""
+    """The options every job shares: --out DIR, --quick, --seed N, --params PATH, --set K=V.
+
+    The job reads the parameters they name with ``load_common_params(args)``."""
     parser.add_argument(
         "--out",
         default=out_default,
@@ -55,7 +61,28 @@ def add_common(parser: argparse.ArgumentParser, *, out_default: str | None = Non
     )
     parser.add_argument("--quick", action="store_true", help="small profile for tests")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    parser.add_argument("--params", default=None, help="parameter TOML (default models/srm.toml)")
+    parser.add_argument(
+        "--params",
+        default=None,
+        metavar="PATH",
+        help="parameter TOML laid over models/srm.toml: only the values to change, or all of them",
+    )
+    parser.add_argument(
+        "--set",
+        dest="sets",
+        action="append",
+        default=[],
+        metavar="SECTION.KEY=VALUE",
+        help="one parameter, after --params (repeatable; a TOML value, e.g. "
+        "material.youngs_modulus=6e5 or hysteresis.type=prandtl_ishlinskii)",
+    )
+
+
+def load_common_params(args: argparse.Namespace) -> SRMParams:
+    """The parameters of ``--params`` and ``--set`` (``srm.twin.params.load_params``)."""
+    from srm.twin.params import load_params
+
+    return load_params(getattr(args, "params", None), sets=getattr(args, "sets", None) or ())
 
 
 def _module(name: str):

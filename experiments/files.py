@@ -39,8 +39,26 @@ def _refuse_other_params(path: Path, digest: Any, params: SRMParams, remedy: str
     if digest != params.digest():
         raise ValueError(
             f"{path} was made from parameters {digest}, not the given ones ({params.digest()}): "
-            f"pass the same --params, or rerun `{remedy}`"
+            f"pass the same --params and --set, or rerun `{remedy}`"
         )
+
+
+def profile_name(quick: bool) -> str:
+    """How a profile is named to the user: ``--quick`` or ``the default profile``."""
+    return "--quick" if quick else "the default profile"
+
+
+def _refuse_other_profile(what: str, made_quick: Any, quick: bool | None, remedy: str) -> None:
+    """``what`` (a file or DIR) was made with ``made_quick``; this run is ``quick`` (None: any).
+    A file that does not record its profile is taken as it is."""
+    if quick is None or not isinstance(made_quick, bool) or made_quick == quick:
+        return
+    flag = "pass --quick" if made_quick else "drop --quick"
+    raise ValueError(
+        f"{what} with {profile_name(made_quick)}; this run is "
+        f"{'the quick profile (--quick)' if quick else 'the default profile'}: {flag}, "
+        f"or rerun `{remedy}`"
+    )
 
 
 def seal_identification(result: dict[str, Any]) -> dict[str, Any]:
@@ -79,23 +97,33 @@ def _check_identification(data: dict[str, Any], check: FileCheck) -> None:
 
 
 def load_identification(
-    out_dir: str | Path, params: SRMParams, *, path: str | Path | None = None
+    out_dir: str | Path,
+    params: SRMParams,
+    *,
+    path: str | Path | None = None,
+    quick: bool | None = None,
+    remedy: str | None = None,
 ) -> tuple[PlantModel, BranchCentre]:
     """hat M, hat C, hat D, hat R and the loop's branch centre from DIR/identification.json (or
-    ``path``), refused unless ``srm identify`` made it from ``params`` and it is unchanged since."""
+    ``path``), refused unless ``srm identify`` made it from ``params`` and it is unchanged since,
+    and, given ``quick``, with that profile (``meta.quick``). ``remedy``: the command the errors
+    name (default ``srm identify --out DIR``, with ``--quick`` for a quick run)."""
     path = Path(path) if path is not None else Path(out_dir) / IDENTIFICATION
+    q = " --quick" if quick else ""
+    remedy = remedy or f"srm identify --out {path.parent}{q}"
     if not path.exists():
-        raise FileNotFoundError(f"{path} is missing: run `srm identify --out {path.parent}` first")
-    check = FileCheck(path, f"rerun `srm identify --out {path.parent}`")
+        raise FileNotFoundError(
+            f"{path} is missing: run `srm identify --out {path.parent}{q}` first"
+        )
+    check = FileCheck(path, f"rerun `{remedy}`")
     try:
         data = json.loads(path.read_text())
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise ValueError(f"{path}: not JSON ({exc}); {check.remedy}") from None
     data = check.verify_digest(data)
     _check_identification(data, check)
-    _refuse_other_params(
-        path, data["meta"]["params_digest"], params, f"srm identify --out {path.parent}"
-    )
+    _refuse_other_params(path, data["meta"]["params_digest"], params, remedy)
+    _refuse_other_profile(f"{path.parent} was identified", data["meta"].get("quick"), quick, remedy)
     try:
         plant = PlantModel.from_dict(data["plant"])
         centre = BranchCentre.from_dict(data["truth"]["branch_centre"])
@@ -104,19 +132,39 @@ def load_identification(
     return plant, centre
 
 
+def training_profile(out_dir: str | Path) -> bool | None:
+    """Whether DIR/training.json was trained with --quick (its ``quick``), None when unknown."""
+    path = Path(out_dir) / TRAINING
+    try:
+        quick = json.loads(path.read_text()).get("quick")
+    except (FileNotFoundError, UnicodeDecodeError, json.JSONDecodeError, AttributeError):
+        return None
+    return quick if isinstance(quick, bool) else None
+
+
 def load_estimators(
-    out_dir: str | Path, params: SRMParams, *, bands: tuple[str, ...] = BANDS
+    out_dir: str | Path,
+    params: SRMParams,
+    *,
+    bands: tuple[str, ...] = BANDS,
+    quick: bool | None = None,
+    remedy: str | None = None,
 ) -> dict[str, Estimator]:
     """The trained estimators of DIR as streaming hat z sources, refused unless ``srm train``
-    made them from ``params``."""
+    made them from ``params`` and, given ``quick``, with that profile (training.json's
+    ``quick``). ``remedy``: the command the errors name (default ``srm train --out DIR``)."""
     from srm.learn.estimator import StreamingEstimator, load_checkpoint
 
+    q = " --quick" if quick else ""
+    remedy = remedy or f"srm train --out {out_dir}{q}"
     out = {}
+    if bands:
+        _refuse_other_profile(f"{out_dir} was trained", training_profile(out_dir), quick, remedy)
     for band in bands:
         path = checkpoint_path(out_dir, band)
         if not path.exists():
-            raise FileNotFoundError(f"{path} is missing: run `srm train --out {out_dir}` first")
+            raise FileNotFoundError(f"{path} is missing: run `srm train --out {out_dir}{q}` first")
         ckpt = load_checkpoint(path)
-        _refuse_other_params(path, ckpt.params_digest, params, f"srm train --out {out_dir}")
+        _refuse_other_params(path, ckpt.params_digest, params, remedy)
         out[band] = LearnedEstimator(StreamingEstimator(ckpt.model), name=band)
     return out

@@ -14,13 +14,14 @@ from typing import Any
 
 import numpy as np
 from srm.experiments import files
-from srm.experiments.cli import add_common
+from srm.experiments.cli import add_common, load_common_params
+from srm.experiments.progress import header, snapshot, stage, summary
 from srm.learn.targets import BranchCentre
 from srm.sysid.decay import DecayConfig
 from srm.sysid.plant import Identification, PlantModel, identify
 from srm.sysid.staircase import SweepConfig, SweepResult
 from srm.twin.atomic import atomic_write, atomic_write_json
-from srm.twin.params import SRMParams, load_params
+from srm.twin.params import SRMParams
 
 QUICK_STEP = 0.05  # bar; --quick: 50 mbar steps instead of the paper's 5 mbar
 TRUTH_POINTS = 101  # samples of the true R(x1), M(x1) over the identified range
@@ -134,6 +135,26 @@ def _figure(idn: Identification, truth: dict[str, Any], path: Path) -> None:
     ax.set_title("Hysteresis loop (paper Fig. 2)")
     ax.grid(True, lw=0.3)
     ax.legend(loc="upper left", fontsize=8)
+    # The loop is a few hundredths of a rad wide on an axis of about 2 rad: a zoomed inset on the
+    # part where the branches are farthest apart shows them separate.
+    tau = sw.tau * 1e3
+    gap = np.abs(np.asarray(sw.x1_descending) - np.asarray(sw.x1_ascending))
+    i = int(np.argmax(gap))
+    half_w = 0.04 * float(np.ptp(tau))  # mN m: the inset spans 8 % of the moment range
+    sel = np.abs(tau - tau[i]) <= half_w
+    ys = np.concatenate([sw.x1_ascending[sel], sw.x1_descending[sel]])
+    pad = 0.1 * float(np.ptp(ys)) + 1e-6
+    inset = ax.inset_axes((0.6, 0.07, 0.37, 0.36))
+    inset.plot(tau, sw.x1_ascending, ".-", ms=3, lw=0.6, color="tab:blue")
+    inset.plot(tau, sw.x1_descending, ".-", ms=3, lw=0.6, color="tab:red")
+    inset.plot(tau, sw.x1_mean, "-", lw=0.8, color="0.4")
+    inset.plot(np.asarray(idn.plant.R(xg)) * 1e3, xg, "-", lw=1.2, color="k")
+    inset.set_xlim(tau[i] - half_w, tau[i] + half_w)
+    inset.set_ylim(float(ys.min()) - pad, float(ys.max()) + pad)
+    inset.tick_params(labelsize=7)
+    inset.grid(True, lw=0.3)
+    inset.set_title(f"zoom: widest gap {gap[i]:.3f} rad", fontsize=7)
+    ax.indicate_inset_zoom(inset, edgecolor="0.3")
     fig.tight_layout()
     try:
         atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=120))
@@ -171,7 +192,14 @@ def run_identification(
         recorders.append(_TruthRecorder(Twin(params=p, seed=s)))
         return recorders[-1]
 
-    with tqdm(total=n_holds, desc="static sweep", unit="hold", disable=not progress) as bar:
+    profile = "quick" if quick else "default"
+    with (
+        stage(
+            f"identify (paper II.C, {profile} profile): static sweep of {n_holds} holds "
+            f"({sweep.step * 1e3:g} mbar steps), free decay"
+        ),
+        tqdm(total=n_holds, desc="static sweep", unit="hold", disable=not progress) as bar,
+    ):
         idn = identify(
             params,
             seed=seed,
@@ -182,6 +210,7 @@ def run_identification(
         )
     wall = time.perf_counter() - t0
     # The first twin ran the staircase; its truth log gives the loop's exact branch centre.
+    header("identify: the twin's truth beside the estimates, Fig. 2, identification.json")
     centre = branch_centre_from_log(idn.sweep, np.asarray(recorders[0].log), sweep)
     truth = _truth(params, idn, seed, centre)
 
@@ -221,13 +250,26 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def headlines(out_dir: str | Path) -> list[str]:
+    """One line per headline number of DIR/identification.json (the estimates' errors)."""
+    import json
+
+    data = json.loads((Path(out_dir) / files.IDENTIFICATION).read_text())
+    err = data["truth"]["errors"]
+    return [
+        f"hat D = {data['damping']:.4g} N m s/rad ({err['D_relative']:+.1%} against the twin's D)",
+        f"hat R: c = {data['restorative']['c']:.4g} N m, RMS error "
+        f"{err['R_rms_of_moment_range']:.2%} of the moment range "
+        f"(R^2 {data['r2']['restorative']:.4f})",
+        f"hat M: max error {err['M_max_relative']:.2%}",
+    ]
+
+
 def run(args: argparse.Namespace) -> int:
-    params = load_params(args.params)
+    t0 = time.perf_counter()
+    params = load_common_params(args)
     out = Path(args.out)
-    plant = run_identification(
-        params, out, quick=args.quick, seed=args.seed, progress=not args.no_progress
-    )
-    print(f"hat D = {plant.D:.4g} N m s/rad; hat R: c = {plant.restorative.c:.4g} N m")
-    print(f"wrote {out / files.IDENTIFICATION}")
-    print(f"wrote {out / files.FIG_LOOP}")
+    before = snapshot(out)
+    run_identification(params, out, quick=args.quick, seed=args.seed, progress=not args.no_progress)
+    summary("identify", out, before, elapsed=time.perf_counter() - t0, headlines=headlines(out))
     return 0

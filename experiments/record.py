@@ -2,9 +2,10 @@
 
 The twin tracks a short combined reference (a step segment, then a sine segment, paper Fig. 6)
 under one of the paper's schemes (eq. 6-7 with hat z from none, one LSTM or the multi-modal switch),
-with the identified plant model from DIR/identification.json (identified here if it is missing or
-was made from other parameters). The loop sees only measurements; the twin's truth (joint angles,
-pressures, z_true, the CC residual) is read beside it for the recording alone.
+with the identified plant model from DIR/identification.json (``srm identify``; refused, as by
+``srm track``, when missing or made from other parameters or another profile). The loop sees
+only measurements; the twin's truth (joint angles, pressures, z_true, the CC residual) is read
+beside it for the recording alone.
 
 ``record_run`` turns any closed-loop run on the twin into a recording; ``srm reproduce`` uses it.
 """
@@ -12,13 +13,18 @@ pressures, z_true, the CC residual) is read beside it for the recording alone.
 from __future__ import annotations
 
 import argparse
-from collections.abc import Mapping, Sequence
+import contextlib
+import functools
+import sys
+import time
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import mujoco
 import numpy as np
+import rerun as rr
 from srm.control.baseline import BaselineGains
 from srm.control.classifier import MODE_NAMES, WINDOW, stft_dominant_frequency
 from srm.control.controller import SCHEMES, make_controller
@@ -27,11 +33,13 @@ from srm.control.loop import ClosedLoopResult, run_closed_loop
 from srm.control.plants import TwinPlant
 from srm.control.references import CombinedConfig, Reference, combined_reference
 from srm.experiments import files
-from srm.experiments.cli import add_common
+from srm.experiments.cli import add_common, load_common_params
 from srm.experiments.files import BANDS
-from srm.experiments.recording import write_recording
+from srm.experiments.progress import header, snapshot, summary
+from srm.experiments.recording import APPLICATION_ID, write_recording
 from srm.sysid.plant import PlantModel
-from srm.twin.params import SRMParams, load_params
+from srm.twin.params import SRMParams
+from tqdm import tqdm
 
 # A short combined reference: steps held 10 s (the paper's 8 s STFT window calls shorter dwells
 # high-omega), then whole sine periods at 1/7 and 1/6 Hz (eq. 4's high band): 56 s (33 s quick).
@@ -123,13 +131,15 @@ def record_run(
     reference: Reference | None = None,
     z_hat: Mapping[str, np.ndarray] | None = None,
     spawn: bool = False,
+    live: Callable[[Any], rr.RecordingStream] | None = None,
     info: Mapping[str, Any] | None = None,
 ) -> Path:
     """Write the recording of one closed-loop run on the twin (eq. 6-7 tracking, paper Figs. 3-6).
 
     ``history`` is the twin's truth at the run's samples (``RecordingPlant.history()``), ``gamma``
     (N m/bar) turns the applied moment into the command A, ``reference`` adds its spectrogram, and
-    ``z_hat`` (name -> (T,) N m) replaces the run's own hat z, named after its scheme.
+    ``z_hat`` (name -> (T,) N m) replaces the run's own hat z, named after its scheme; ``spawn``
+    and ``live`` are ``write_recording``'s (open a viewer on the file; a further live stream).
     """
     n = result.t.size
     if history.t.shape != (n,) or not np.allclose(history.t, result.t, atol=1e-9):
@@ -163,35 +173,41 @@ def record_run(
         x1_true=history.x1_true,
         info=notes,
         spawn=spawn,
+        live=live,
     )
 
 
 # --- srm record ---------------------------------------------------------------------------------
-def plant_model(out_dir: Path, params: SRMParams, *, quick: bool, seed: int) -> PlantModel:
-    """The identified hat M, C, D, R of DIR/identification.json, identified here first when the
-    file is missing or was made from other parameters."""
-    if (out_dir / files.IDENTIFICATION).exists():
-        try:
-            plant, _ = files.load_identification(out_dir, params)
-        except ValueError as exc:
-            print(f"{exc}; identifying again")
-        else:
-            print(f"reusing the plant model of {out_dir / files.IDENTIFICATION}")
-            return plant
-    from srm.experiments.identify import run_identification
-
-    model = run_identification(params, out_dir, quick=quick, seed=seed, progress=False)
-    print(f"wrote {out_dir / files.IDENTIFICATION}")
-    return model
+def plant_model(out_dir: Path, params: SRMParams, *, quick: bool) -> PlantModel:
+    """The identified hat M, C, D, R of DIR/identification.json, refused (like ``srm track``)
+    when missing (run ``srm identify --out DIR`` first) or made from other parameters or with
+    another profile."""
+    plant, _ = files.load_identification(out_dir, params, quick=quick)
+    return plant
 
 
-def estimators_for(out_dir: Path, scheme: str, params: SRMParams) -> dict[str, Estimator]:
-    """The LSTM estimators a scheme needs, from DIR/estimators/<name>.pt (``srm train``)."""
+def estimators_for(
+    out_dir: Path, scheme: str, params: SRMParams, *, quick: bool | None = None
+) -> dict[str, Estimator]:
+    """The LSTM estimators a scheme needs, from DIR/estimators/<name>.pt (``srm train``), refused
+    when trained from other parameters or, given ``quick``, with another profile."""
     needed = {"baseline": (), "multi_modal": BANDS}.get(scheme, (scheme,))
-    return files.load_estimators(out_dir, params, bands=needed)
+    return files.load_estimators(out_dir, params, bands=needed, quick=quick)
+
+
+LIVE_OPTIONS = ("connect", "serve", "stdout")  # rerun's script options that stream live
+WEB_VIEWER_URL = "http://localhost:9090"  # rr.serve_web_viewer's default port
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
+    """srm record's options: the common ones, the scheme, and rerun's standard script options.
+
+    ``rr.script_add_args`` gives ``--save PATH``, ``--connect [--url URL]``, ``--serve``,
+    ``--stdout`` and ``--headless``. The .rrd file is written in every mode (atomically, to
+    ``--save PATH`` or DIR/recording.rrd); ``--connect``/``--serve``/``--stdout`` also stream the
+    same data and blueprint through ``rr.script_setup``; ``--serve`` (alias ``--serve-web``) keeps
+    the browser viewer up until Ctrl-C. ``--spawn`` opens the native viewer on the file.
+    """
     add_common(parser)
     parser.add_argument(
         "--scheme", choices=SCHEMES, default="baseline", help="controller (default baseline)"
@@ -199,28 +215,71 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--k-i", type=float, default=4.0, help="integral gain k_I of eq. 7a (paper: 4 or 10)"
     )
-    parser.add_argument(
-        "--save",
-        default=None,
-        metavar="PATH",
-        help=f"where to write the .rrd (default DIR/{files.RECORDING}); headless (rerun --save)",
+    group = parser.add_argument_group(
+        "rerun script options",
+        f"the .rrd is written in every mode (to --save PATH, default DIR/{files.RECORDING}); "
+        "--connect, --serve and --stdout also stream it live",
     )
-    parser.add_argument(
-        "--spawn", action="store_true", help="also open the rerun viewer (where one exists)"
+    rr.script_add_args(group)  # type: ignore[arg-type]  # an argument group takes add_argument
+    group.add_argument(
+        "--serve-web",
+        dest="serve",
+        action="store_true",
+        help=f"the same as --serve: a web viewer at {WEB_VIEWER_URL} (no GPU needed), until Ctrl-C",
+    )
+    group.add_argument(
+        "--spawn", action="store_true", help="open the native rerun viewer on the written file"
     )
 
 
+def live_stream(args: argparse.Namespace) -> Callable[[Any], rr.RecordingStream] | None:
+    """``rr.script_setup`` for --connect/--serve/--stdout (called with the blueprint), else None."""
+    if not any(getattr(args, k, False) for k in LIVE_OPTIONS):
+        return None
+
+    def setup(blueprint: Any) -> rr.RecordingStream:
+        return rr.script_setup(args, APPLICATION_ID, default_blueprint=blueprint)
+
+    return setup
+
+
+def _rerun_script(
+    job: Callable[[argparse.Namespace], int],
+) -> Callable[[argparse.Namespace], int]:
+    """Around ``run``: with --stdout, Python's prints go to stderr (stdout carries the .rrd
+    stream); after the job, ``rr.script_teardown`` (--serve: serve until Ctrl-C), then the live
+    stream is closed."""
+
+    @functools.wraps(job)
+    def wrapper(args: argparse.Namespace) -> int:
+        to_stderr = getattr(args, "stdout", False)
+        with contextlib.redirect_stdout(sys.stderr) if to_stderr else contextlib.nullcontext():
+            status = job(args)
+            if status == 0 and getattr(args, "serve", False):
+                print(f"serving the web viewer at {WEB_VIEWER_URL}; Ctrl-C stops it")
+            if status == 0:
+                rr.script_teardown(args)
+            if any(getattr(args, k, False) for k in LIVE_OPTIONS):
+                rr.disconnect()  # closes the live stream (--stdout: its footer) within the job
+        return status
+
+    return wrapper
+
+
+@_rerun_script
 def run(args: argparse.Namespace) -> int:
     from srm.twin.twin import Twin
 
-    params = load_params(args.params)
+    t0 = time.perf_counter()
+    params = load_common_params(args)
     out_dir = Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)
-    # First: a missing or mismatched estimator fails at once.
-    estimators = estimators_for(out_dir, args.scheme, params)
-    model = plant_model(out_dir, params, quick=args.quick, seed=args.seed)
+    before = snapshot(out_dir)
+    # First: a missing or mismatched estimator fails at once; then the plant model (srm identify).
+    estimators = estimators_for(out_dir, args.scheme, params, quick=args.quick)
+    model = plant_model(out_dir, params, quick=args.quick)
     twin = Twin(params=params, seed=args.seed)
-    plant = RecordingPlant(twin)
+    plant = _ProgressPlant(twin)
     reference = record_reference(quick=args.quick, rate=plant.rate)
     controller = make_controller(
         args.scheme,
@@ -230,7 +289,13 @@ def run(args: argparse.Namespace) -> int:
         estimators=estimators,
         reference=reference,
     )
-    result = run_closed_loop(plant, controller, reference)
+    header(
+        f"record: {args.scheme}, k_I = {args.k_i:g}, on a {reference.n / plant.rate:g} s "
+        "combined reference (paper Fig. 6)"
+    )
+    with tqdm(total=reference.n, desc="record", unit="sample", mininterval=0.5) as plant.bar:
+        result = run_closed_loop(plant, controller, reference)
+    header("record: writing the recording")
     path = record_run(
         Path(args.save) if args.save else out_dir / files.RECORDING,
         model=twin.model,
@@ -239,10 +304,32 @@ def run(args: argparse.Namespace) -> int:
         gamma=plant.gamma,
         reference=reference,
         spawn=args.spawn,
+        live=live_stream(args),
         info={"k_I": args.k_i, "seed": args.seed, "params_digest": params.digest()},
     )
     rmse = ", ".join(f"{s.name} {result.rmse(s.name):.4f}" for s in reference.segments)
     status = " (diverged: stopped early)" if result.diverged else ""
-    print(f"{args.scheme}, k_I = {args.k_i:g}: RMSE of x1 - r1 (rad): {rmse}{status}")
-    print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB); open it with: rerun {path}")
+    summary(
+        "record",
+        out_dir,
+        before,
+        elapsed=time.perf_counter() - t0,
+        extra_files=[path],
+        headlines=[
+            f"{args.scheme}, k_I = {args.k_i:g}: RMSE of x1 - r1 (rad): {rmse}{status}",
+            f"{path}: {path.stat().st_size / 1e6:.2f} MB; open it with: rerun {path}",
+        ],
+    )
     return 0
+
+
+class _ProgressPlant(RecordingPlant):
+    """``RecordingPlant`` that ticks a progress bar once per step (the run is untouched)."""
+
+    bar: Any = None  # a tqdm bar, set for the run
+
+    def step(self, tau: float) -> Any:
+        sample = super().step(tau)
+        if self.bar is not None:
+            self.bar.update(1)
+        return sample

@@ -4,7 +4,9 @@ Built against rerun-sdk 0.41 (pinned in pyproject.toml; its API moves between re
 series is logged whole with ``rr.send_columns`` on two time lines, ``sample`` (sequence: the control
 sample index k) and ``time`` (duration: simulated time t_k, s), into a per-call
 ``rr.RecordingStream`` (never the global one). The file is written atomically: a temporary file
-beside the target, renamed into place only once the stream is flushed and closed.
+beside the target, renamed into place only once the stream is flushed and closed. A caller's
+``live`` stream (``srm record --connect/--serve/--stdout``: ``rr.script_setup``'s) then gets the
+same data and blueprint.
 
 Entity paths (all SI units; rad, N m, bar, Hz):
 
@@ -456,6 +458,7 @@ def write_recording(
     cc_residual: np.ndarray,
     spectrogram: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
     spawn: bool = False,
+    live: Callable[[rrb.Blueprint], rr.RecordingStream] | None = None,
     mode_names: Sequence[str] | None = None,
     command: np.ndarray | None = None,
     x1_true: np.ndarray | None = None,
@@ -471,6 +474,8 @@ def write_recording(
     reference (paper Fig. 3), cropped to ``spectrogram_f_max`` Hz and decimated to at most
     ``spectrogram_max_columns`` columns. ``command`` (T,) bar and ``x1_true`` (T,) rad are optional
     extra series. ``spawn=True`` also opens the viewer on the written file where one exists.
+    ``live(blueprint)``, given, returns a further stream (a viewer, a web viewer, stdout: e.g.
+    ``rr.script_setup``) that the same run and blueprint are logged into once the file is written.
     Returns the path written.
     """
     t = _series("t", t, np.size(t), finite=True)
@@ -511,6 +516,10 @@ def write_recording(
         z_hat_names=list(run.z_hat), spectrogram=run.spectrogram is not None, model=model
     )
     out = save_recording(path, lambda rec: _log_run(rec, model, run), default_blueprint=bp)
+    if live is not None:
+        rec = live(bp)
+        _log_run(rec, model, run)
+        rec.flush()
     if spawn:
         open_viewer(out)
     return out

@@ -16,9 +16,10 @@ from pathlib import Path
 from typing import Any
 
 from srm.experiments import files
-from srm.experiments.cli import add_common
+from srm.experiments.cli import add_common, load_common_params
+from srm.experiments.progress import header, snapshot, summary
 from srm.twin.atomic import FileCheck, atomic_write_json, seal_json
-from srm.twin.params import SRMParams, load_params
+from srm.twin.params import SRMParams
 
 STAGE_OUTPUTS = {
     "identify": (files.IDENTIFICATION, files.FIG_LOOP),
@@ -84,7 +85,7 @@ def run_reproduce(
     key = stage_key("identify", base)
     t0 = time.perf_counter()
     if reusable(out, manifest, "identify", key):
-        print(f"identify: reusing {out / files.IDENTIFICATION}")
+        header(f"identify: reusing {out / files.IDENTIFICATION} (same parameters, profile, seed)")
     else:
         # Forget the old entry first: a stage that fails half way must not look reusable.
         manifest.pop("identify", None)
@@ -98,7 +99,7 @@ def run_reproduce(
     key = stage_key("train", {**base, "upstream": manifest["identify"]["key"]})
     t0 = time.perf_counter()
     if reusable(out, manifest, "train", key):
-        print(f"train: reusing {out / 'estimators'}")
+        header(f"train: reusing {out / files.ESTIMATORS_DIR} (same inputs as its identification)")
     else:
         manifest.pop("train", None)
         write_manifest(out, manifest)
@@ -121,14 +122,24 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from srm.experiments import identify, track, train
+
     t0 = time.perf_counter()
-    params = load_params(args.params)
-    run_reproduce(
-        params,
-        Path(args.out),
-        quick=args.quick,
-        seed=args.seed,
-        force=args.force,
+    params = load_common_params(args)
+    out = Path(args.out)
+    before = snapshot(out)
+    results = run_reproduce(params, out, quick=args.quick, seed=args.seed, force=args.force)
+    report = json.loads((out / files.TRAINING).read_text())
+    summary(
+        "reproduce",
+        out,
+        before,
+        elapsed=time.perf_counter() - t0,
+        headlines=[
+            *identify.headlines(out),
+            *train.headlines(report),
+            *track.headlines(results),
+            f"the tables beside the paper's: {out / files.RESULTS_MD}",
+        ],
     )
-    print(f"srm reproduce: done in {time.perf_counter() - t0:.0f} s; see {args.out}/results.md")
     return 0

@@ -22,11 +22,12 @@ from srm.control.loop import ClosedLoopResult, run_closed_loop
 from srm.control.plants import TwinPlant
 from srm.control.references import CombinedConfig, Reference, combined_reference
 from srm.experiments import files
-from srm.experiments.cli import add_common
+from srm.experiments.cli import add_common, load_common_params
+from srm.experiments.progress import header, snapshot, stage, summary
 from srm.learn.targets import nrmse
 from srm.sysid.plant import PlantModel
 from srm.twin.atomic import atomic_write_json, atomic_write_text
-from srm.twin.params import SRMParams, load_params
+from srm.twin.params import SRMParams
 from srm.twin.twin import Twin
 
 # The paper's Tables II and III (RMSE of x1 - r1, rad) and its headline reductions.
@@ -313,18 +314,24 @@ def run_tracking(
 
     t0 = time.perf_counter()
     out_dir = Path(out_dir)
-    plant, centre = files.load_identification(out_dir, params)
+    # DIR's stages must come from these parameters and this profile (--quick or not).
+    remedy = f"srm reproduce --out {out_dir}{' --quick' if quick else ''}"
+    plant, centre = files.load_identification(out_dir, params, quick=quick, remedy=remedy)
     # The loop runs at the sensor rate: the plant was identified and the LSTMs trained at it
     # (another rate is another parameter file, run through the whole pipeline).
     rate = params.sensor.rate
     cfg = TrackConfig(control_rate=rate, quick=quick, seed=seed)
     reference = cfg.reference()
-    estimators = files.load_estimators(out_dir, params)
+    estimators = files.load_estimators(out_dir, params, quick=quick, remedy=remedy)
     from srm.experiments.record import RecordingPlant, record_run
 
     runs: dict[str, dict[str, ClosedLoopResult]] = {}
     recorded = None
     jobs = [(key, ki, s) for key, ki, schemes in RUNS for s in schemes]
+    header(
+        f"track (paper V, Tables II-III, {'quick' if quick else 'default'} profile): "
+        f"{len(jobs)} closed-loop runs of {reference.n / rate:g} s"
+    )
     for key, ki, scheme in tqdm(jobs, desc="track", unit="run"):
         keep = record and key == "ki_4" and scheme == "multi_modal"
         result, loop_plant = run_scheme(
@@ -379,19 +386,41 @@ def run_tracking(
     atomic_write_json(out_dir / files.RESULTS_JSON, _finite(results))
     md = results_markdown(results)
     atomic_write_text(out_dir / files.RESULTS_MD, md)
-    figures.tracking_figures(out_dir, runs, reference, centre)
+    with stage("track: figures (paper Figs. 3-7)"):
+        figures.tracking_figures(out_dir, runs, reference, centre)
     if recorded is not None:
         result, loop_plant = recorded
-        record_run(
-            out_dir / files.RECORDING,
-            model=loop_plant.twin.model,
-            result=result,
-            history=loop_plant.history(),
-            gamma=loop_plant.gamma,
-            reference=reference,
-        )
-    print(md)
+        with stage(f"track: the rerun recording of ki_4/multi_modal, {out_dir / files.RECORDING}"):
+            record_run(
+                out_dir / files.RECORDING,
+                model=loop_plant.twin.model,
+                result=result,
+                history=loop_plant.history(),
+                gamma=loop_plant.gamma,
+                reference=reference,
+            )
     return results
+
+
+def headlines(results: dict[str, Any]) -> list[str]:
+    """One line per headline number of results.json: the multi-modal sine RMSE reductions
+    (twin and paper), each finding's status, and the runs that diverged."""
+    lines = []
+    for k in ("ki_4", "ki_10"):
+        name = f"multi_modal_vs_baseline_sine_{k}"
+        v = results["reductions"][name]
+        twin = f"{v:.1%}" if v is not None and math.isfinite(v) else "failed (not measured)"
+        lines.append(
+            f"multi-modal sine RMSE reduction against the baseline at "
+            f"{k.replace('ki_', 'k_I = ')}: {twin} (paper {PAPER['reductions'][name]:.1%})"
+        )
+    for f in results["findings"]:
+        status = f.get("status", REPRODUCED if f["reproduced"] else NOT_REPRODUCED)
+        why = f" ({f['why']})" if status == FAILED else ""
+        lines.append(f"[{status}] {f['finding']}{why}")
+    if results["diverged"]:
+        lines.append(f"diverged: {', '.join(results['diverged'])}")
+    return lines
 
 
 def _finite(obj: Any) -> Any:
@@ -410,7 +439,16 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    t0 = time.perf_counter()
     out = Path(args.out)
-    run_tracking(load_params(args.params), out, quick=args.quick, seed=args.seed)
-    print(f"wrote {out / 'results.json'} and {out / 'results.md'}")
+    params = load_common_params(args)
+    before = snapshot(out)
+    results = run_tracking(params, out, quick=args.quick, seed=args.seed)
+    summary(
+        "track",
+        out,
+        before,
+        elapsed=time.perf_counter() - t0,
+        headlines=[*headlines(results), f"the tables: {out / files.RESULTS_MD}"],
+    )
     return 0

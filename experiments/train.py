@@ -28,14 +28,15 @@ from typing import Any, TypeVar
 
 import numpy as np
 from srm.experiments import files
-from srm.experiments.cli import add_common
+from srm.experiments.cli import add_common, load_common_params
 from srm.experiments.identify import run_identification
+from srm.experiments.progress import header, snapshot, stage, summary
 from srm.learn.dataset import BANDS, Dataset, generate_dataset, save_dataset
 from srm.learn.estimator import EstimatorConfig, Normalisation, save_checkpoint
 from srm.learn.targets import nrmse, reconstruct_hysteresis
 from srm.learn.train import TrainConfig, evaluate, plot_loss, train_estimator
 from srm.twin.atomic import atomic_write_json
-from srm.twin.params import SRMParams, load_params
+from srm.twin.params import SRMParams
 
 
 @dataclass(frozen=True)
@@ -226,7 +227,12 @@ def run_training(
 
     data: dict[str, Dataset] = {}
     t0 = time.perf_counter()
+    profile = "quick" if quick else "default"
     for band in BANDS:
+        header(
+            f"train (paper III, {profile} profile): {band} data, {prof.n_runs} open-loop runs "
+            f"of {prof.duration:g} s ({BANDS[band]})"
+        )
         data[band] = generate_dataset(
             params,
             plant,
@@ -273,8 +279,13 @@ def run_training(
         )
     parallel = not torch.cuda.is_available() and (os.cpu_count() or 1) >= 2
     t0 = time.perf_counter()
-    results = _run_jobs(jobs, parallel=parallel)
+    side = "side by side in 2 processes" if parallel else "one after the other"
+    with stage(
+        f"train: the {' and '.join(BANDS)} LSTM estimators (Table I), {prof.epochs} epochs, {side}"
+    ):
+        results = _run_jobs(jobs, parallel=parallel)
     train_wall = time.perf_counter() - t0
+    header("train: validation on held-out runs, checkpoints, loss curves, training.json")
 
     report: dict[str, Any] = {
         "seed": seed,
@@ -399,8 +410,26 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--epochs", type=int, default=None, help="override the profile's epochs")
 
 
+def headlines(report: dict[str, Any]) -> list[str]:
+    """One line per headline number of training.json: each estimator's held-out NRMSE on its
+    own band, and each band's eq. 5 reconstruction."""
+    lines = []
+    for band, row in report["estimators"].items():
+        v = row["validation"][band]
+        lines.append(
+            f"{band} estimator: NRMSE {v['vs_z_true_rel']:.3f} vs z_true_rel "
+            f"({v['vs_z_true']:.3f} vs z_true) on held-out {band} runs, {row['epochs']} epochs "
+            f"in {row['wall_time_s']:.0f} s"
+        )
+    for band, value in report["nrmse_z_star_vs_z_true"].items():
+        lines.append(f"{band} data: NRMSE(z*, z_true) = {value:.3f}")
+    return lines
+
+
 def run(args: argparse.Namespace) -> int:
-    params = load_params(args.params)
+    t_start = time.perf_counter()
+    params = load_common_params(args)
+    before = snapshot(args.out)
     report = run_training(
         params,
         args.out,
@@ -409,15 +438,11 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
         epochs=args.epochs,
     )
-    out = Path(args.out)
-    for band, row in report["estimators"].items():
-        v = row["validation"]
-        cells = ", ".join(f"{b} {v[b]['vs_z_true_rel']:.3f} ({v[b]['vs_z_true']:.3f})" for b in v)
-        print(
-            f"{band}: NRMSE vs z_true_rel (vs z_true) on held-out runs: {cells} "
-            f"({row['epochs']} epochs, {row['wall_time_s']:.1f} s)"
-        )
-    for band, value in report["nrmse_z_star_vs_z_true"].items():
-        print(f"{band} data: NRMSE(z*, z_true) = {value:.3f}")
-    print(f"wrote {out / files.TRAINING}, {out / files.ESTIMATORS_DIR}, {out / files.DATA_DIR}")
+    summary(
+        "train",
+        args.out,
+        before,
+        elapsed=time.perf_counter() - t_start,
+        headlines=headlines(report),
+    )
     return 0

@@ -6,7 +6,9 @@ import dataclasses
 import hashlib
 import json
 import math
+import re
 import tomllib
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -396,28 +398,109 @@ def to_dict(params: SRMParams) -> dict[str, dict[str, Any]]:
 
 
 def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    """``base`` with the tables of ``over`` laid on top, key by key; an unknown section or key of
+    ``over`` is refused, naming the allowed ones."""
     out = {k: dict(v) for k, v in base.items()}
     for sec, table in over.items():
-        if sec not in out:
-            raise ParameterError(f"unknown parameter section {sec!r}")
-        out[sec].update(table)
+        if sec not in _SECTION_TYPES:
+            raise ParameterError(
+                f"unknown parameter section {sec!r}; allowed {sorted(_SECTION_TYPES)}"
+            )
+        if not isinstance(table, dict):
+            raise ParameterError(f"{sec} must be a table ([{sec}] with its keys), got {table!r}")
+        fields = [f.name for f in dataclasses.fields(_SECTION_TYPES[sec])]
+        unknown = sorted(set(table) - set(fields))
+        if unknown:
+            raise ParameterError(
+                f"unknown key(s) {[f'{sec}.{k}' for k in unknown]}; allowed in [{sec}]: {fields}"
+            )
+        out.setdefault(sec, {}).update(table)
     return out
 
 
-def load_params(path: str | Path | None = None) -> SRMParams:
-    """Load parameters from a TOML file (default: models/srm.toml)."""
-    path = Path(path) if path is not None else DEFAULT_PARAMS_PATH
+def _field(section: str, key: str) -> dataclasses.Field:
+    if section not in _SECTION_TYPES:
+        raise ParameterError(
+            f"unknown parameter section {section!r}; allowed {sorted(_SECTION_TYPES)}"
+        )
+    fields = {f.name: f for f in dataclasses.fields(_SECTION_TYPES[section])}
+    if key not in fields:
+        raise ParameterError(f"unknown key {section}.{key}; allowed in [{section}]: {list(fields)}")
+    return fields[key]
+
+
+_BARE_STRING = re.compile(r"[A-Za-z_][A-Za-z0-9_.-]*")
+
+
+def parse_set(text: str) -> tuple[str, str, Any]:
+    """``"section.key=value"`` (the CLI's ``--set``) -> (section, key, value).
+
+    The value is read as a TOML value (``6e5``, ``20``, ``true``, ``[0.1, 0.2]``, ``"bouc_wen"``);
+    a string field also takes a bare word (``hysteresis.type=none``), and so does any field where
+    the word is no TOML value at all (the range check then names the type it wants).
+    """
+    name, sep, raw = text.partition("=")
+    section, dot, key = name.strip().partition(".")
+    if not sep or not dot or not section or not key:
+        raise ParameterError(
+            f"--set {text!r}: expected SECTION.KEY=VALUE, e.g. material.youngs_modulus=6e5"
+        )
+    try:
+        f = _field(section.strip(), key.strip())
+    except ParameterError as exc:
+        raise ParameterError(f"--set {text!r}: {exc}") from None
+    raw = raw.strip()
+    kind = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", str(f.type))
+    if kind == "str" and not raw.startswith(("'", '"')):
+        return section, f.name, raw
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        if _BARE_STRING.fullmatch(raw):
+            return section, f.name, raw
+        raise ParameterError(
+            f'--set {text!r}: {raw!r} is not a TOML value (e.g. 6e5, 20, true, [0.1, 0.2], "text")'
+        ) from None
+    return section, f.name, value
+
+
+def _read_toml(path: Path) -> dict[str, Any]:
     try:
         with open(path, "rb") as fh:
-            data = tomllib.load(fh)
+            return tomllib.load(fh)
     except FileNotFoundError:
         raise ParameterError(f"parameter file not found: {path}") from None
     except tomllib.TOMLDecodeError as exc:
         raise ParameterError(f"{path}: not valid TOML ({exc})") from None
+
+
+def load_params(path: str | Path | None = None, *, sets: Iterable[str] = ()) -> SRMParams:
+    """Parameters: models/srm.toml, then the values ``path`` holds laid on top (a file with only
+    the values to change, or a complete one), then each ``sets`` entry (``"section.key=value"``,
+    see ``parse_set``), later ones winning. Every layer is checked for unknown sections and keys;
+    the resolved values are range-checked as a whole, so the digest covers what the twin uses (a
+    partial file equal to the defaults has the default digest)."""
+    sets = list(sets)
+    path = Path(path) if path is not None else None
+    data = _read_toml(DEFAULT_PARAMS_PATH)
+    if path is not None and path.resolve() != DEFAULT_PARAMS_PATH.resolve():
+        layer = _read_toml(path)
+        try:
+            data = _merge(data, layer)
+        except ParameterError as exc:
+            raise ParameterError(f"{path}: {exc}") from None
+    over: dict[str, dict[str, Any]] = {}
+    for text in sets:
+        section, key, value = parse_set(text)
+        over.setdefault(section, {})[key] = value
+    data = _merge(data, over)
     try:
         return from_dict(data)
     except ParameterError as exc:
-        raise ParameterError(f"{path}: {exc}") from None
+        where = str(path if path is not None else DEFAULT_PARAMS_PATH)
+        if sets:
+            where += " with " + " ".join(f"--set {t}" for t in sets)
+        raise ParameterError(f"{where}: {exc}") from None
 
 
 def dump_toml(params: SRMParams, header: str = "") -> str:

@@ -255,10 +255,11 @@ def test_bad_input_is_refused_by_name(run, tmp_path, override, message):
 # --- srm record and record_run on the twin under closed-loop control ---------------------------
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
-    """``srm record --quick`` into a fresh DIR (identifies the plant first: about 5 s)."""
+    """``srm identify --quick``, then ``srm record --quick``, into a fresh DIR (about 5 s)."""
     from srm.experiments.cli import main
 
     out = tmp_path_factory.mktemp("record")
+    assert main(["identify", "--out", str(out), "--quick", "--seed", "3", "--no-progress"]) == 0
     assert main(["record", "--out", str(out), "--quick", "--seed", "3"]) == 0
     return out
 
@@ -324,3 +325,42 @@ def test_record_run_of_a_multi_modal_loop_shows_the_classifier_switch(recorded, 
     _, command = _column(path, "/plots/pressures/command", "Scalars:scalars")
     assert np.allclose(command, result.tau_applied / plant.gamma)
     assert np.max(np.abs(command)) <= twin.params.pneumatics.command_limit + 1e-12
+
+
+# --- srm record's rerun script options (rr.script_add_args) ------------------------------------
+def test_record_takes_reruns_standard_script_options(tmp_path):
+    from srm.experiments.cli import build_parser
+
+    parser = build_parser(only="record")
+    args = parser.parse_args(["record", "--out", str(tmp_path)])
+    for option in ("save", "connect", "serve", "url", "stdout", "headless", "spawn"):
+        assert hasattr(args, option), option
+    assert args.save is None and not (args.serve or args.connect or args.stdout)
+    argv = ["record", "--out", str(tmp_path), "--save", "x.rrd", "--serve", "--url", "u"]
+    args = parser.parse_args(argv)
+    assert (args.save, args.serve, args.url) == ("x.rrd", True, "u")
+    assert parser.parse_args(["record", "--out", str(tmp_path), "--serve-web"]).serve
+    assert parser.parse_args(["record", "--out", str(tmp_path), "--stdout"]).stdout
+
+
+def test_record_save_writes_that_path_and_stdout_streams_the_same_recording(
+    recorded, tmp_path, capfdbinary
+):
+    from srm.experiments.cli import main
+    from srm.experiments.record import record_reference
+
+    n = record_reference(quick=True).n
+    default = recorded / "recording.rrd"
+    before = default.stat().st_mtime_ns
+    saved = tmp_path / "x.rrd"
+    argv = ["record", "--out", str(recorded), "--quick", "--seed", "3", "--save", str(saved)]
+    assert main([*argv, "--stdout"]) == 0
+    out = capfdbinary.readouterr()
+    assert default.stat().st_mtime_ns == before  # --save X writes X, not DIR/recording.rrd
+    assert b"open it with" in out.err and b"open it with" not in out.out  # prints: to stderr
+    streamed = tmp_path / "stdout.rrd"
+    streamed.write_bytes(out.out)
+    for path in (saved, streamed):
+        temporal, _ = _rows(path)
+        assert temporal["/plots/tracking/x1"] == n, path
+        assert len(RrdReader(path).blueprints()) == 1, path
