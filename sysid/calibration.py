@@ -29,7 +29,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -43,7 +43,7 @@ from srm.sysid.fit_parameters import (
 from srm.sysid.measured_map import BRANCHES, StaticMap, StaticMapError
 from srm.sysid.staircase import SweepProtocol, run_staircase
 from srm.twin.atomic import atomic_write_json, atomic_write_text
-from srm.twin.params import SRMParams, dump_toml
+from srm.twin.params import DEFAULT_PARAMS_PATH, SRMParams, to_dict
 
 
 def _batch_twin(params: Sequence[SRMParams], seeds: Sequence[int], nthread: int):
@@ -253,8 +253,9 @@ def calibrate(
     counts = {"f": 0, "j": 0}
 
     def candidate(u: np.ndarray) -> SRMParams:
+        values = cast(Sequence[float], from_u(u))  # an ndarray, used as a sequence
         return candidate_params(
-            initial, names, from_u(u), damping_follows_density=damping_follows_density
+            initial, names, values, damping_follows_density=damping_follows_density
         )
 
     def simulate(us: Sequence[np.ndarray]) -> np.ndarray:
@@ -361,17 +362,55 @@ def calibration_header(result: CalibrationResult) -> str:
     )
 
 
+def calibrated_toml(result: CalibrationResult, base: str | Path | None = None) -> str:
+    """The calibrated parameter file: ``base`` (default models/srm.toml) with every value that
+    differs in ``result.params`` replaced, each with the trailing comment ``calibrated: <value>
+    from <prior>`` (the prior's own comment after it), every other line and comment kept as it is,
+    and ``calibration_header`` on top. Loads back (``load_params``) to ``result.params``."""
+    import tomlkit
+
+    base_path = Path(base) if base is not None else DEFAULT_PARAMS_PATH
+    doc = tomlkit.parse(base_path.read_text(encoding="utf-8"))
+    prior = to_dict(result.initial)
+    for sec, table in to_dict(result.params).items():
+        section = cast(Any, doc.get(sec))  # a tomlkit Table
+        if section is None:
+            section = doc[sec] = tomlkit.table()
+        for key, raw in table.items():
+            value = float(raw) if isinstance(raw, float) else raw  # np.float64 -> float
+            if key in section and section[key] == value:
+                continue
+            old = section.item(key).trivia.comment.lstrip("# ") if key in section else ""
+            was = prior[sec][key]
+            was = float(was) if isinstance(was, float) else was
+            note = (
+                f"calibrated: {value!r} from {was!r}"
+                if value != was
+                else f"initial guess of the calibration: {value!r}"
+            )
+            item = tomlkit.item(value)
+            item.comment(f"{note}; prior: {old}" if old else note)
+            section[key] = item
+            section.item(key).trivia.comment_ws = "  "  # tomlkit leaves one space
+    header = "".join(f"# {line}\n" for line in calibration_header(result).splitlines())
+    return f"{header}\n{tomlkit.dumps(doc)}"
+
+
 def write_calibration(
-    result: CalibrationResult, out_dir: str | Path, *, toml_name: str = "calibrated.toml"
+    result: CalibrationResult,
+    out_dir: str | Path,
+    *,
+    toml_name: str = "calibrated.toml",
+    base: str | Path | None = None,
 ) -> dict[str, Path]:
-    """Write the calibrated TOML, the rebuilt MJCF (srm.xml, scene.xml) and calibration.json."""
+    """Write the calibrated TOML (``calibrated_toml``: ``base``, default models/srm.toml, with its
+    comments, the fitted values replaced), the rebuilt MJCF (srm.xml, scene.xml) and
+    calibration.json."""
     from srm.twin.mjcf import write_model
 
     out_dir = Path(out_dir)
     paths = {
-        "params": atomic_write_text(
-            out_dir / toml_name, dump_toml(result.params, header=calibration_header(result))
-        ),
+        "params": atomic_write_text(out_dir / toml_name, calibrated_toml(result, base)),
         "mjcf": write_model(result.params, out_dir),
         "summary": atomic_write_json(out_dir / "calibration.json", result.summary()),
     }

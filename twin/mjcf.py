@@ -173,7 +173,7 @@ def build_spec(params: SRMParams) -> mujoco.MjSpec:
 
 def bend_dofs(model: mujoco.MjModel) -> np.ndarray:
     """Dof addresses of the bending hinges bend_1 .. bend_N of a compiled twin, clamp to tip."""
-    dofs = []
+    dofs: list[int] = []
     while (
         j := mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, names.bend_joint(len(dofs) + 1))
     ) >= 0:

@@ -8,7 +8,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from srm.sysid.calibration import calibrate, simulate_static_map
+from srm.sysid.calibration import (
+    CalibrationResult,
+    calibrate,
+    simulate_static_map,
+    write_calibration,
+)
 from srm.sysid.fit_parameters import FIT_PARAMETERS, candidate_params, scale_together
 from srm.sysid.measured_map import Branch, StaticMap, StaticMapError, load_static_map
 from srm.sysid.sample import SAMPLE_CSV, SAMPLE_PARAMS, SAMPLE_PROTOCOL, make_sample
@@ -17,6 +22,7 @@ from srm.twin.params import DEFAULT_PARAMS_PATH, load_params, to_dict
 
 REPO = Path(__file__).resolve().parents[2]
 NOTEBOOK = REPO / "experiments" / "calibration.py"
+NOTEBOOK_IPYNB = NOTEBOOK.with_suffix(".ipynb")
 FAST = SweepProtocol(ramp_rate=0.5, hold=0.4, average=10)  # a short protocol for unit tests
 STALE = "the shipped sample is stale: regenerate it with `srm calibrate`"
 
@@ -166,20 +172,88 @@ def test_an_identification_record_is_replayed_to_its_sensor_noise(tmp_path):
     assert float(np.sqrt(np.mean((ramped - smap.x1) ** 2))) > 5 * rms  # the protocol matters
 
 
+def _comments(toml_text: str) -> list[str]:
+    """The text of every comment of a TOML file (the file's strings hold no '#')."""
+    return [ln[ln.index("#") :].lstrip("# ").strip() for ln in toml_text.splitlines() if "#" in ln]
+
+
+def test_calibrated_toml_keeps_every_comment_of_the_base_file_and_loads_back(tmp_path):
+    """write_calibration edits models/srm.toml with tomlkit: comments kept, fitted values set."""
+    smap = load_static_map(SAMPLE_CSV)
+    initial = load_params()
+    names = ("density", "stiffness_ratio", "yield_curvature")
+    values = np.array([1.1 * 1070.0, 0.2345678901234567, 4.4])
+    fitted = candidate_params(initial, names, values)
+    result = CalibrationResult(
+        params=fitted,
+        initial=initial,
+        smap=smap,
+        names=names,
+        values=values,
+        initial_values=np.array([1070.0, 0.25, 4.0]),
+        stderr=np.zeros(3),
+        fitted_x1=smap.x1,
+        initial_x1=smap.x1,
+        trace=values[None, :],
+        trace_cost=np.zeros(1),
+        nfev=1,
+        njev=0,
+        wall_time=0.0,
+        message="test",
+    )
+    path = write_calibration(result, tmp_path)["params"]
+    text = path.read_text()
+    base = DEFAULT_PARAMS_PATH.read_text()
+    missing = [c for c in _comments(base) if c not in text]
+    assert not missing, missing
+    assert load_params(path) == fitted
+    assert (
+        "stiffness_ratio = 0.2345678901234567  # calibrated: 0.2345678901234567 from 0.25" in text
+    )
+    assert f"calibrated: {fitted.material.damping!r} from 8.6e-05" in text  # follows the density
+    assert text.startswith("# Calibrated parameters of the SRM twin")
+    # Every line of the base file that holds no changed value is still there, as it was.
+    changed = ("density", "damping", "stiffness_ratio", "yield_curvature")
+    kept = [ln for ln in base.splitlines() if not ln.startswith(changed)]
+    assert all(ln in text.splitlines() for ln in kept)
+
+
+def _cell_sources(nb) -> list[tuple[str, str, tuple[str, ...]]]:
+    return [(c.cell_type, c.source, tuple(c.metadata.get("tags", ()))) for c in nb.cells]
+
+
+def test_committed_notebook_is_the_script():
+    """experiments/calibration.ipynb is `jupytext --to notebook experiments/calibration.py`."""
+    jupytext = pytest.importorskip("jupytext")
+    nbformat = pytest.importorskip("nbformat")
+    script = jupytext.read(NOTEBOOK)
+    committed = nbformat.read(NOTEBOOK_IPYNB, as_version=4)
+    assert _cell_sources(committed) == _cell_sources(script), (
+        "experiments/calibration.ipynb is stale: run "
+        "`jupytext --to notebook experiments/calibration.py`"
+    )
+    assert all(not c.get("outputs") for c in committed.cells if c.cell_type == "code")
+    tagged = [c for c in script.cells if "parameters" in c.metadata.get("tags", ())]
+    assert len(tagged) == 1, "one cell tagged parameters (papermill)"
+
+
 @pytest.mark.slow
 def test_notebook_calibrates_the_shipped_sample(tmp_path, monkeypatch):
-    """The notebook headless (nbclient, QUICK): both branches < 2 % RMS, parameters within 5 %."""
-    jupytext = pytest.importorskip("jupytext")
-    nbclient = pytest.importorskip("nbclient")
+    """The committed notebook headless (papermill, QUICK): both branches < 2 % RMS, parameters
+    within 5 %, and calibrated.toml keeps every comment of models/srm.toml."""
+    papermill = pytest.importorskip("papermill")
+    monkeypatch.setenv("MPLBACKEND", "Agg")  # the kernel inherits it
     models_before = sorted(p.name for p in (REPO / "models").iterdir())
     out = tmp_path / "calibration"
-    monkeypatch.setenv("QUICK", "1")
-    monkeypatch.setenv("SRM_CALIBRATION_OUT", str(out))
-    monkeypatch.setenv("MPLBACKEND", "Agg")
-    nb = jupytext.read(NOTEBOOK)
-    nbclient.NotebookClient(
-        nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(REPO)}}
-    ).execute()
+    papermill.execute_notebook(
+        str(NOTEBOOK_IPYNB),
+        str(tmp_path / "calibration.ipynb"),
+        parameters={"OUT": str(out), "QUICK": True},
+        kernel_name="python3",
+        cwd=str(REPO),
+        progress_bar=False,
+        execution_timeout=600,
+    )
 
     summary = json.loads((out / "calibration.json").read_text())
     assert summary["quick"] is True
@@ -196,6 +270,9 @@ def test_notebook_calibrates_the_shipped_sample(tmp_path, monkeypatch):
         assert (out / name).stat().st_size > 10_000
     calibrated = load_params(out / "calibrated.toml")
     assert calibrated.hysteresis.stiffness_ratio == summary["fitted"]["stiffness_ratio"]
+    text = (out / "calibrated.toml").read_text()
+    assert f"calibrated: {calibrated.hysteresis.stiffness_ratio!r} from 0.25" in text
+    assert all(c in text for c in _comments(DEFAULT_PARAMS_PATH.read_text()))
 
     from srm.experiments.cli import main
 
