@@ -116,11 +116,7 @@ def load_identification(
             f"{path} is missing: run `srm identify --out {path.parent}{q}` first"
         )
     check = FileCheck(path, f"rerun `{remedy}`")
-    try:
-        data = json.loads(path.read_text())
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{path}: not JSON ({exc}); {check.remedy}") from None
-    data = check.verify_digest(data)
+    data = check.read_sealed()
     _check_identification(data, check)
     _refuse_other_params(path, data["meta"]["params_digest"], params, remedy)
     _refuse_other_profile(f"{path.parent} was identified", data["meta"].get("quick"), quick, remedy)

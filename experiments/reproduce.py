@@ -43,11 +43,7 @@ def load_manifest(out: Path) -> dict[str, Any]:
     if not path.exists():
         return {}
     check = FileCheck(path, f"rerun with `srm reproduce --force --out {out}`")
-    try:
-        data = json.loads(path.read_text())
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{path}: not JSON ({exc}); {check.remedy}") from None
-    manifest = check.verify_digest(data)
+    manifest = check.read_sealed()
     for name in STAGE_OUTPUTS:
         if name in manifest:
             entry = check.mapping(manifest[name], name, ("key",))

@@ -92,6 +92,15 @@ class FileCheck:
     def missing(self, field: str) -> ValueError:
         return ValueError(f"{self.path}: field {field!r} is missing; {self.remedy}")
 
+    def read_sealed(self) -> dict[str, Any]:
+        """The JSON file at ``path`` without its digest, refused unless it parses and the digest
+        matches (``FileNotFoundError`` when it is absent)."""
+        try:
+            data = json.loads(self.path.read_text())
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise ValueError(f"{self.path}: not JSON ({exc}); {self.remedy}") from None
+        return self.verify_digest(data)
+
     def verify_digest(self, data: Any) -> dict[str, Any]:
         """``data`` (a parsed JSON file) without its digest, refused unless the digest matches."""
         if not isinstance(data, dict):

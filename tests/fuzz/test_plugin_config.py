@@ -8,12 +8,10 @@ row must give finite forces for a few steps on both.
 
 from __future__ import annotations
 
-import os
 from xml.sax.saxutils import quoteattr
 
 import mujoco
 import numpy as np
-import pytest
 from hypothesis import event, given
 from hypothesis import strategies as st
 from srm.twin import plugin
@@ -45,15 +43,6 @@ CHAIN = """<mujoco>
   </worldbody>
 </mujoco>
 """
-
-
-@pytest.fixture(scope="module")
-def native() -> None:
-    if not plugin.load():
-        reason = f"srm.hysteresis plugin not available: {plugin.unavailable_reason()}"
-        if os.environ.get("SRM_REQUIRE_NATIVE_PLUGIN") == "1":
-            pytest.fail(reason)
-        pytest.skip(reason)
 
 
 def chain_xml(type_name: str, joints: str, params: str) -> str:

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import os
-
 import mujoco
 import mujoco.batch
 import mujoco.rollout
@@ -14,14 +12,7 @@ from srm.twin.mjcf import DEFAULT_XML_PATH
 from srm.twin.params import load_params
 from srm.twin.twin import Twin
 
-
-@pytest.fixture(scope="module", autouse=True)
-def native() -> None:
-    if not plugin.load():
-        reason = f"srm.hysteresis plugin not available: {plugin.unavailable_reason()}"
-        if os.environ.get("SRM_REQUIRE_NATIVE_PLUGIN") == "1":
-            pytest.fail(reason)
-        pytest.skip(reason)
+pytestmark = pytest.mark.usefixtures("native")
 
 
 def cyclic(seconds: float, rate: float) -> np.ndarray:

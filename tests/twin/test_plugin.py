@@ -188,18 +188,6 @@ def hysteresis_loop_area(qpos: np.ndarray, z: np.ndarray) -> np.ndarray:
     return np.sum(0.5 * (zz[1:] + zz[:-1]) * np.diff(q, axis=0), axis=0)
 
 
-REQUIRE_ENV = "SRM_REQUIRE_NATIVE_PLUGIN"  # "1" (CI): a missing plugin fails instead of skipping
-
-
-@pytest.fixture(scope="module")
-def native() -> None:
-    if not plugin.load():
-        reason = f"srm.hysteresis plugin not available: {plugin.unavailable_reason()}"
-        if os.environ.get(REQUIRE_ENV) == "1":
-            pytest.fail(f"{reason} ({REQUIRE_ENV}=1)")
-        pytest.skip(reason)
-
-
 # --- agreement with the Python element --------------------------------------------------------
 @pytest.mark.parametrize("case", CASES)
 def test_plugin_trajectory_equals_python_element_over_10s(native, case):
