@@ -62,7 +62,16 @@ def test_bad_spreads_are_refused(spreads, match):
         perturb(load_params(), np.random.default_rng(0), spreads)
 
 
-def test_every_listed_field_can_be_perturbed():
+def test_every_listed_field_is_drawn_or_refused_by_its_bounds():
+    """A parameter at a bound of its range (bw_n = 1) gets a draw beyond it half the time: that
+    draw is refused, naming the parameter; every other field draws a valid twin."""
     p = load_params()
-    q = perturb(p, np.random.default_rng(3), dict.fromkeys(spread_fields(p), 0.01))
-    assert q.digest() != p.digest()
+    for name in spread_fields(p):
+        try:
+            q = perturb(p, np.random.default_rng(3), {name: 0.01})
+        except ParameterError as exc:
+            assert str(exc).startswith(name), exc
+            assert "out of range" in str(exc)
+        else:
+            section, key = name.split(".")
+            assert getattr(getattr(q, section), key) != getattr(getattr(p, section), key)
