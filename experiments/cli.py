@@ -40,6 +40,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "record": ("record", "write a rerun recording (.rrd) of the twin under control"),
     "bench": ("bench", "measure speed as ratios side by side (bench.json)"),
     "calibrate": ("calibrate", "regenerate the synthetic static-map sample (models/data)"),
+    "facts": ("facts", "measure every physics figure the README quotes (facts.json, facts.md)"),
 }
 MUJOCO_LOG = "mujoco.log"  # in DIR: MuJoCo's own log file (its warnings, e.g. on a divergence)
 
