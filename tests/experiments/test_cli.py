@@ -161,3 +161,17 @@ def test_lock_is_reentrant_within_a_process(tmp_path):
 def test_lock_message_names_owner(tmp_path):
     err = OutputDirLocked(tmp_path, "pid 12 (srm train --out x)")
     assert "in use by pid 12 (srm train --out x)" in str(err)
+
+
+def test_python_dash_m_srm_is_the_srm_command(tmp_path):
+    """``python -m srm`` from any directory: the namespace's one file, srm/__main__.py."""
+    proc = subprocess.run(
+        [sys.executable, "-m", "srm", "--help"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "usage: srm" in proc.stdout and "reproduce" in proc.stdout
