@@ -10,7 +10,7 @@ from __future__ import annotations
 import inspect
 from collections.abc import Callable
 from pathlib import Path
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 
 @runtime_checkable
@@ -56,7 +56,7 @@ class LearnedEstimator:
     the arity of its ``step``.
     """
 
-    def __init__(self, streaming: object, *, name: str = "lstm") -> None:
+    def __init__(self, streaming: Any, *, name: str = "lstm") -> None:
         for attr in ("reset", "step"):
             if not callable(getattr(streaming, attr, None)):
                 raise TypeError(

@@ -60,7 +60,7 @@ class MultiModalEstimator:
             nfft=nfft,
             causal=causal,
         )
-        est = [None, None]
+        est: list[Estimator | None] = [None, None]
         est[LOW_OMEGA], est[HIGH_OMEGA] = low, high
         return cls(est, modes)  # type: ignore[arg-type]
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Protocol, cast
 
 import numpy as np
 from srm.control.baseline import DynamicsModel, ModelTables
@@ -130,8 +130,10 @@ class OneDofPlant:
     def _measure(self) -> Sample:
         x1, x2 = self.x1, self.x2
         if self.noise > 0:
+            assert self.rng is not None  # __init__ requires an rng whenever noise > 0
             x1 += self.noise * float(self.rng.standard_normal())
         if self.rate_noise > 0:
+            assert self.rng is not None  # __init__ requires an rng whenever rate_noise > 0
             x2 += self.rate_noise * float(self.rng.standard_normal())
         return Sample(self.k / self.rate, x1, x2)
 
@@ -150,12 +152,22 @@ class OneDofPlant:
         for _ in range(self.substeps):
             z = self._z
             k1 = self._f(*s, z, tau)
-            k2 = self._f(*(a + 0.5 * h * b for a, b in zip(s, k1, strict=True)), z, tau)
-            k3 = self._f(*(a + 0.5 * h * b for a, b in zip(s, k2, strict=True)), z, tau)
-            k4 = self._f(*(a + h * b for a, b in zip(s, k3, strict=True)), z, tau)
-            s = tuple(
-                a + h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
-                for a, b1, b2, b3, b4 in zip(s, k1, k2, k3, k4, strict=True)
+            # mypy cannot count a star-unpacked generator (three items here): call-arg ignores.
+            k2 = self._f(  # type: ignore[call-arg]
+                *(a + 0.5 * h * b for a, b in zip(s, k1, strict=True)), z, tau
+            )
+            k3 = self._f(  # type: ignore[call-arg]
+                *(a + 0.5 * h * b for a, b in zip(s, k2, strict=True)), z, tau
+            )
+            k4 = self._f(  # type: ignore[call-arg]
+                *(a + h * b for a, b in zip(s, k3, strict=True)), z, tau
+            )
+            s = cast(  # three items, one per state (x1, x2, tau_act)
+                "tuple[float, float, float]",
+                tuple(
+                    a + h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+                    for a, b1, b2, b3, b4 in zip(s, k1, k2, k3, k4, strict=True)
+                ),
             )
             if el is not None:
                 self._q[0] = s[0]

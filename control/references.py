@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
 
@@ -155,7 +156,12 @@ def step_reference(
     levels = [float(v) for v in levels]
     if not levels or not all(math.isfinite(v) for v in levels):
         raise ValueError(f"levels must be a non-empty sequence of finite angles, got {levels!r}")
-    dwells = [float(dwell)] * len(levels) if np.ndim(dwell) == 0 else [float(d) for d in dwell]
+    # np.ndim tells scalar from sequence; mypy cannot narrow on it, hence the casts (no-ops).
+    dwells = (
+        [float(cast(float, dwell))] * len(levels)
+        if np.ndim(dwell) == 0
+        else [float(d) for d in cast(Sequence[float], dwell)]
+    )
     if len(dwells) != len(levels):
         raise ValueError(f"dwell must be a scalar or one per level, got {len(dwells)} dwells")
     for d in dwells:

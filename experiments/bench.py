@@ -81,7 +81,7 @@ def bench_step_overhead(params: SRMParams, *, samples: int, repeats: int) -> dic
         bare.ctrl[:] = command_to_pressures(next(it_bare), pressure_max=pmax)[0]
         mujoco.mj_step(bare_model, bare, nstep=substeps)
 
-    variants = {"python": sample(python), "bare": bare_sample}
+    variants: dict[str, Callable[[], object]] = {"python": sample(python), "bare": bare_sample}
     if native.native:
         variants["plugin"] = sample(native)
     t = alternate(variants, n=samples, repeats=repeats)

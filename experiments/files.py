@@ -153,7 +153,7 @@ def load_estimators(
 
     q = " --quick" if quick else ""
     remedy = remedy or f"srm train --out {out_dir}{q}"
-    out = {}
+    out: dict[str, Estimator] = {}
     if bands:
         _refuse_other_profile(f"{out_dir} was trained", training_profile(out_dir), quick, remedy)
     for band in bands:

@@ -30,7 +30,7 @@ from srm.control.classifier import MODE_NAMES, WINDOW, stft_dominant_frequency
 from srm.control.controller import SCHEMES, make_controller
 from srm.control.estimators import Estimator
 from srm.control.loop import ClosedLoopResult, run_closed_loop
-from srm.control.plants import TwinPlant
+from srm.control.plants import Sample, TwinPlant
 from srm.control.references import CombinedConfig, Reference, combined_reference
 from srm.experiments import files
 from srm.experiments.cli import add_common, load_common_params
@@ -85,7 +85,7 @@ class RecordingPlant(TwinPlant):
     keyed by the twin's sample index, so extra reads of the same sample change nothing.
     """
 
-    def reset(self):
+    def reset(self) -> Sample:
         self._truths: dict[int, Any] = {}
         return super().reset()
 

@@ -324,7 +324,7 @@ def _log_geom(rec: rr.RecordingStream, model: mujoco.MjModel, g: int, parent: st
         rot = np.empty(9)
         mujoco.mju_quat2Mat(rot, quat)
         start = pos - rot.reshape(3, 3)[:, 2] * size[1]
-        shape = rr.Capsules3D(
+        shape: rr.Capsules3D | rr.Boxes3D | rr.Ellipsoids3D = rr.Capsules3D(
             lengths=[2.0 * size[1]],
             radii=[size[0]],
             translations=[start],

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 import scipy.linalg
@@ -161,17 +161,18 @@ def critical_model_ratio(
 
     ``kwargs`` go to ``linearised_loop_spectral_radius`` (regulator_lag, velocity_cutoff, gains).
     """
-    plant = {"inertia": inertia, "stiffness": stiffness, "damping": damping}
+    plant: dict[str, Any] = {"inertia": inertia, "stiffness": stiffness, "damping": damping}
     key, nominal = {
         "stiffness": ("model_stiffness", stiffness),
         "inertia": ("model_inertia", inertia),
     }[which]
 
     def stable(ratio: float) -> bool:
+        model_term: dict[str, Any] = {key: ratio * nominal}
         radius = linearised_loop_spectral_radius(
             rate,
             **plant,
-            **{key: ratio * nominal},
+            **model_term,
             **kwargs,  # type: ignore[arg-type]
         )
         return radius < 1.0

@@ -12,7 +12,7 @@ import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from srm.control.baseline import BaselineGains
@@ -31,7 +31,7 @@ from srm.twin.params import SRMParams
 from srm.twin.twin import Twin
 
 # The paper's Tables II and III (RMSE of x1 - r1, rad) and its headline reductions.
-PAPER = {
+PAPER: dict[str, dict[str, Any]] = {
     "ki_4": {
         "baseline": {"step": 1.500e-1, "sine": 6.33e-2, "all": 1.148e-1},
         "low_omega": {"step": 1.498e-1, "sine": 5.40e-2, "all": 1.133e-1},
@@ -326,7 +326,7 @@ def run_tracking(
     from srm.experiments.record import RecordingPlant, record_run
 
     runs: dict[str, dict[str, ClosedLoopResult]] = {}
-    recorded = None
+    recorded: tuple[ClosedLoopResult, RecordingPlant] | None = None
     jobs = [(key, ki, s) for key, ki, schemes in RUNS for s in schemes]
     header(
         f"track (paper V, Tables II-III, {'quick' if quick else 'default'} profile): "
@@ -346,7 +346,8 @@ def run_tracking(
         )
         runs.setdefault(key, {})[scheme] = result
         if keep:
-            recorded = (result, loop_plant)
+            # keep: run_scheme built the plant with plant_cls=RecordingPlant
+            recorded = (result, cast(RecordingPlant, loop_plant))
     tables = {key: {s: rmse_row(r) for s, r in by.items()} for key, by in runs.items()}
     statuses = {key: {s: run_status(r) for s, r in by.items()} for key, by in runs.items()}
     red = {
@@ -363,7 +364,7 @@ def run_tracking(
             "nrmse_vs_true_z": estimate_nrmse(res.z_hat, res.z_true),
             "nrmse_vs_true_z_rel": estimate_nrmse(res.z_hat, res.z_true - centre(res.x1_true)),
         }
-    results = {
+    results: dict[str, Any] = {
         "tables": tables,
         "estimators": est_rows,
         "reductions": red,
@@ -393,7 +394,7 @@ def run_tracking(
         with stage(f"track: the rerun recording of ki_4/multi_modal, {out_dir / files.RECORDING}"):
             record_run(
                 out_dir / files.RECORDING,
-                model=loop_plant.twin.model,
+                model=cast(Twin, loop_plant.twin).model,
                 result=result,
                 history=loop_plant.history(),
                 gamma=loop_plant.gamma,

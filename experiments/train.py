@@ -258,7 +258,7 @@ def run_training(
         lr=prof.lr,
         seed=seed,
     )
-    jobs = []
+    jobs: list[dict[str, Any]] = []
     for position, (band, ds) in enumerate(data.items()):
         runs = list(ds.train_runs)
         jobs.append(

@@ -19,7 +19,7 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from srm.learn.excitation import sine_excitation, step_excitation
@@ -60,7 +60,10 @@ def excitation(
 def run_seeds(seed: int, band: str, n_runs: int) -> list[tuple[int, int]]:
     """(twin seed, excitation seed) per run, independent across runs and bands."""
     root = np.random.SeedSequence([int(seed), _BAND_INDEX[band]])
-    return [tuple(int(v) for v in child.generate_state(2)) for child in root.spawn(n_runs)]
+    return [
+        cast(tuple[int, int], tuple(int(v) for v in child.generate_state(2)))
+        for child in root.spawn(n_runs)
+    ]
 
 
 def simulate_run(
@@ -253,12 +256,12 @@ class Dataset:
     def reconstruction_report(self, runs: tuple[int, ...] | None = None) -> dict[str, float]:
         """NRMSE(z*, z_true) and NRMSE(z*, z_true_rel) over ``runs`` (default all), on all
         samples and on the samples outside the step transients."""
-        runs = list(range(self.n_runs)) if runs is None else list(runs)
-        keep = ~self.transient_mask()[runs]
-        zs = self.z_star[runs]
+        rows = list(range(self.n_runs)) if runs is None else list(runs)
+        keep = ~self.transient_mask()[rows]
+        zs = self.z_star[rows]
         out = {}
         for name in ("z_true", "z_true_rel"):
-            ref = getattr(self, name)[runs]
+            ref = getattr(self, name)[rows]
             out[f"vs_{name}"] = nrmse(zs, ref)
             out[f"vs_{name}_settled"] = nrmse(zs[keep], ref[keep])
         out["settled_fraction"] = float(keep.mean())
@@ -303,7 +306,9 @@ def generate_dataset(
         nthread=workers or 0,
         progress=progress,
     )
-    arrays = {k: np.stack([r[k] for r in runs]) for k in ("command", "tau", "x1", "x2")}
+    arrays: dict[str, Any] = {
+        k: np.stack([r[k] for r in runs]) for k in ("command", "tau", "x1", "x2")
+    }
     arrays["z_true"] = np.stack([r["z_true"] for r in runs])
     arrays["tau_true"] = np.stack([r["tau_true"] for r in runs])
     arrays["z_star"] = reconstruct_hysteresis(
@@ -353,7 +358,7 @@ def save_dataset(ds: Dataset, path: str | Path) -> tuple[Path, Path]:
     """Write ``path``.npz and ``path``.json atomically (arrays first; the JSON holds their hash,
     and its own ``content_sha256`` covers everything else in it, the npz hash included)."""
     npz, meta_path = _paths(path)
-    arrays = {name: np.ascontiguousarray(getattr(ds, name)) for name in RUN_ARRAYS}
+    arrays: dict[str, Any] = {name: np.ascontiguousarray(getattr(ds, name)) for name in RUN_ARRAYS}
     arrays["t"] = ds.t
     atomic_write(npz, lambda tmp: np.savez(tmp, **arrays))  # numeric arrays: no pickles
     meta = {

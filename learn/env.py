@@ -159,6 +159,7 @@ class TipTracking(base.Task):
         self._extend(round(DEFAULT_TIME_LIMIT * self.rate) + 1)
 
     def _extend(self, n: int) -> None:
+        assert self.reference_seed is not None  # set by initialize_episode
         self._r1, self._r2 = reference_signal(
             self.config.reference, n, rate=self.rate, seed=self.reference_seed
         )
@@ -194,10 +195,12 @@ class TipTracking(base.Task):
 
     def after_step(self, physics: Physics) -> None:
         """Sample the sensor at the end of the control period and move to the next sample."""
+        assert self.sensor is not None  # set by initialize_episode
         self.sensor.sample(physics.tip_angle())
         self._k += 1
 
     def get_observation(self, physics: Physics) -> collections.OrderedDict[str, np.ndarray]:
+        assert self.sensor is not None  # set by initialize_episode
         x1, x2 = self.sensor.get_state()
         return collections.OrderedDict(
             measurement=np.array([x1, x2], dtype=np.float64),

@@ -14,7 +14,7 @@ import hashlib
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -98,6 +98,9 @@ class Normalisation:
 
 class LSTMEstimator(nn.Module):
     """Table I: sequence input -> 1 LSTM layer -> linear head; output 1e4 hat z."""
+
+    feature_mean: torch.Tensor  # buffers (register_buffer below)
+    feature_std: torch.Tensor
 
     def __init__(self, config: EstimatorConfig, normalisation: Normalisation) -> None:
         super().__init__()
@@ -219,7 +222,7 @@ class StreamingEstimator:
 
         return np.array(
             [
-                self.step(arg(row, "x1"), arg(row, "x2"), arg(row, "tau"))
+                self.step(cast(float, arg(row, "x1")), cast(float, arg(row, "x2")), arg(row, "tau"))
                 for row in np.asarray(features, dtype=float)
             ]
         )

@@ -24,7 +24,7 @@ random state is reseeded), so the same seed and actions give the same trajectory
 
 from __future__ import annotations
 
-from typing import Any, ClassVar, SupportsFloat
+from typing import Any, SupportsFloat
 
 import gymnasium
 import numpy as np
@@ -39,7 +39,8 @@ OBSERVATION_NAMES = ("x1", "x2", "r1", "r2")  # rad, rad/s, rad, rad/s
 class TipTrackingEnv(gymnasium.Env[np.ndarray, np.ndarray]):
     """Tip-angle tracking on the twin (paper section IV) with Gymnasium's reset/step."""
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
+    # not a ClassVar: gymnasium.Env declares metadata an instance variable
+    metadata: dict[str, Any] = {"render_modes": []}  # noqa: RUF012
 
     def __init__(
         self,
@@ -96,4 +97,5 @@ class TipTrackingEnv(gymnasium.Env[np.ndarray, np.ndarray]):
 
 
 if ENV_ID not in gymnasium.registry:
-    gymnasium.register(id=ENV_ID, entry_point=TipTrackingEnv)
+    # EnvCreator's protocol is __call__(**kwargs); a keyword-only constructor is one in practice
+    gymnasium.register(id=ENV_ID, entry_point=TipTrackingEnv)  # type: ignore[arg-type]

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import numbers
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
 from srm.twin.params import SRMParams
@@ -75,7 +76,7 @@ class RodInertia:
                 not isinstance(v, bool)
                 and isinstance(v, numbers.Real)
                 and math.isfinite(v)
-                and (v > 0 if positive else v >= 0)
+                and (cast(float, v) > 0 if positive else cast(float, v) >= 0)
             )
             if not ok:
                 allowed = "(0, inf)" if positive else "[0, inf)"

@@ -266,6 +266,7 @@ def read_static_map_csv(path: str | Path) -> StaticMap:
         x = _number(row[i_x], where=where, column="x1")
         h = _number(row[i_h], where=where, column="hold") if i_h is not None else 1.0
         if h < 1 or h > MAX_HOLD_SAMPLES or h != round(h):
+            assert i_h is not None  # without the column h = 1.0, which passes
             raise StaticMapError(
                 f"{where}: column 'hold' = {row[i_h]!r} is not a whole number of samples in "
                 f"[1, {MAX_HOLD_SAMPLES}] (10 minutes at 25 Hz)"

@@ -12,7 +12,7 @@ import numbers
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from srm.sysid.damping import DAMPING_METHODS, DampingResult, identify_damping
@@ -108,7 +108,7 @@ def _check_damping(value: Any) -> None:
         not isinstance(value, bool)
         and isinstance(value, numbers.Real)
         and math.isfinite(value)
-        and value > 0
+        and cast(float, value) > 0
     )
     if not ok:
         raise ValueError(

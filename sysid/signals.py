@@ -25,8 +25,12 @@ class SettlingError(IdentificationError):
 
 
 class _Measurement(Protocol):
-    t: float
-    x1: float
+    # read-only, so a frozen record (srm.twin.sensors.Measurement) matches
+    @property
+    def t(self) -> float: ...
+
+    @property
+    def x1(self) -> float: ...
 
 
 class BlackBox(Protocol):

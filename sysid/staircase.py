@@ -266,7 +266,7 @@ def static_sweep(
     twin: BlackBox,
     *,
     sample_rate: float,
-    config: SweepConfig = SweepConfig(),
+    config: SweepConfig | None = SweepConfig(),
     progress: Callable[[int], None] | None = None,
 ) -> SweepResult:
     """Paper II.C.2: the settled x1 (rad) over an ascending then descending command staircase.

@@ -10,12 +10,14 @@ for bit (``tests/twin/test_batch.py``).
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import cast
 
 import mujoco
 import mujoco.batch
 import numpy as np
 from srm.twin.mjcf import compile_twin
 from srm.twin.params import SRMParams, load_params
+from srm.twin.plugin import Declaration
 from srm.twin.pneumatics import command_to_pressures, command_value
 from srm.twin.reduction import Readout
 from srm.twin.sensors import EMSensor
@@ -79,7 +81,8 @@ class BatchTwin:
         decl = compiled[0].declaration
         rows = None
         if decl is not None and not shared:
-            rows = np.stack([c.declaration.rows for c in compiled])
+            # one layout for all: every simulation carries a declaration like the first
+            rows = np.stack([cast(Declaration, c.declaration).rows for c in compiled])
         # One readout for all: the simulations share the layout (only their numbers differ).
         self.readout = Readout.from_declaration(self.model, decl, advanced=self.native, rows=rows)
         self.element = self.readout.element
@@ -107,6 +110,7 @@ class BatchTwin:
         q = self.qpos[:, self.dofs]
         if self.native:
             # The plugin's virgin state at the keyframe's angles, in every simulation's row.
+            assert self.plugin_state is not None and self.element is not None  # set when native
             self.hstate = self.plugin_state.reshape(self.nsim, len(self.dofs), -1)
             self.hstate[...] = self.element.reset(q)
         else:
@@ -129,19 +133,19 @@ class BatchTwin:
 
     def tip_angles(self) -> np.ndarray:
         """The tip frames' bending angles (rad), as the EM sensor reads them, (nsim,)."""
-        return self.readout.tip_angle(self.site_xmat)
+        return cast(np.ndarray, self.readout.tip_angle(self.site_xmat))
 
     def truth_x1(self) -> np.ndarray:
         """True tip angles from the joint sums (rad), (nsim,)."""
-        return self.readout.joint_tip_angle(self.qpos)
+        return cast(np.ndarray, self.readout.joint_tip_angle(self.qpos))
 
     def z_true(self) -> np.ndarray:
         """True hysteresis moments (N m), (nsim,)."""
-        return self.readout.z_true(self.qpos, self.hstate)
+        return cast(np.ndarray, self.readout.z_true(self.qpos, self.hstate))
 
     def tau(self) -> np.ndarray:
         """Actuation moments of the current regulator pressures (N m), (nsim,)."""
-        return self.readout.tau(self.act, self.gamma)
+        return cast(np.ndarray, self.readout.tau(self.act, self.gamma))
 
     def step(self, commands: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Hold commands (nsim,) bar for one sensor period; returns the sensors' (x1, x2)."""

@@ -124,7 +124,7 @@ class Mounting:
 class Simulation:
     n_links: int = _f(4, MAX_LINKS, why=_LINKS_WHY)
     timestep: float = _f(1e-5, 0.01, unit="s", why=_TIMESTEP_WHY)
-    compensate_numerical_damping: bool
+    compensate_numerical_damping: bool  # type: ignore[misc]  # _f: a field with no default
 
 
 @dataclass(frozen=True)
@@ -152,9 +152,9 @@ class Hysteresis:
     yield_curvature: float = _f(*CURVATURE_RANGE, unit="1/m", why=_CURVATURE_WHY)
     bw_A: float = _f(0.0, 10.0, lo_open=True)
     bw_n: float = _f(1.0, 4.0)
-    bw_beta: tuple[float, ...]
-    pi_thresholds: tuple[float, ...]
-    pi_weights: tuple[float, ...]
+    bw_beta: tuple[float, ...]  # type: ignore[misc]  # _f: a field with no default
+    pi_thresholds: tuple[float, ...]  # type: ignore[misc]  # _f: a field with no default
+    pi_weights: tuple[float, ...]  # type: ignore[misc]  # _f: a field with no default
 
     def __post_init__(self) -> None:
         if self.type not in HYSTERESIS_TYPES:

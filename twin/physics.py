@@ -9,7 +9,7 @@ memory is part of ``Physics.get_state()``. The tip-tracking task on it is ``srm.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import mujoco
 import numpy as np
@@ -131,7 +131,9 @@ class Physics(dm_mujoco.Physics):
         with self.check_invalid_state():
             for _ in range(nstep):
                 if element is not None:
-                    d.qfrc_applied[sel] = element.passive(hstate, d.qpos[sel], d.qvel[sel])
+                    d.qfrc_applied[sel] = element.passive(
+                        cast(np.ndarray, hstate), d.qpos[sel], d.qvel[sel]
+                    )
                 mujoco.mj_step(m, d)
             mujoco.mj_step1(m, d)
         if hstate is not None and not np.all(np.isfinite(hstate)):
@@ -142,11 +144,11 @@ class Physics(dm_mujoco.Physics):
     # --- named accessors ----------------------------------------------------------------------
     def tip_angle(self) -> float:
         """x1 (rad): the tip frame's bending angle, as the EM sensor reads it (noise-free)."""
-        return self._readout.tip_angle(self.data.ptr.site_xmat)
+        return cast(float, self._readout.tip_angle(self.data.ptr.site_xmat))
 
     def tip_rate(self) -> float:
         """x2 (rad/s): the true tip rate, the sum of the hinge rates."""
-        return self._readout.tip_rate(self.data.ptr.qvel)
+        return cast(float, self._readout.tip_rate(self.data.ptr.qvel))
 
     def joint_angles(self) -> np.ndarray:
         """Bending hinge angles (rad), (N,), clamp to tip."""
@@ -162,11 +164,11 @@ class Physics(dm_mujoco.Physics):
 
     def actuation_moment(self) -> float:
         """tau = gamma A (N m) of the current (lagged) pressures, eq. 1b's input."""
-        return self._readout.tau(self.data.ptr.act)
+        return cast(float, self._readout.tau(self.data.ptr.act))
 
     def hysteresis_moment(self) -> float:
         """z (N m): the hysteretic moment of eq. 1b, J^T (per-joint restoring moments)."""
-        return self._readout.z_true(self.data.ptr.qpos, self._element_state())
+        return cast(float, self._readout.z_true(self.data.ptr.qpos, self._element_state()))
 
     def hysteresis_state(self) -> np.ndarray | None:
         """A copy of the element's state, (N, nstate), or None without an element."""

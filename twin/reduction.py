@@ -216,6 +216,7 @@ class Readout:
         """
         if self.element is None:
             return np.zeros((*qpos.shape[:-1], self.n))
+        assert hstate is not None  # an element always comes with its state
         state = hstate
         if not self.advanced:
             state = state.copy()

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import mujoco
 import numpy as np
@@ -102,7 +102,8 @@ class Twin:
         mujoco.mj_resetDataKeyframe(self.model, self.data, self._home)
         if self.native:
             plugin.reset_state(self.model, self.data)  # virgin, at the keyframe's angles
-            self.hstate = plugin.state_view(self.model, self.data)  # lives in plugin_state
+            # lives in plugin_state
+            self.hstate: np.ndarray | None = plugin.state_view(self.model, self.data)
         elif self.element is not None:
             self.hstate = self.element.reset(self.data.qpos[self._sel])
         else:
@@ -133,7 +134,7 @@ class Twin:
         the plugin does both inside mj_step)."""
         if self.element is not None and not self.native:
             self.data.qfrc_applied[self._sel] = self.element.passive(
-                self.hstate, self.data.qpos[self._sel], self.data.qvel[self._sel]
+                cast(np.ndarray, self.hstate), self.data.qpos[self._sel], self.data.qvel[self._sel]
             )
         mujoco.mj_step(self.model, self.data)
 
@@ -177,7 +178,7 @@ class Twin:
         # mj_step leaves the kinematics at the step's start; refresh them so the sensor reads the
         # tip frame at the sample instant (the MJCF's framexaxis sensor reads the same frame).
         mujoco.mj_kinematics(self.model, self.data)
-        return self.readout.tip_angle(self.data.site_xmat)
+        return cast(float, self.readout.tip_angle(self.data.site_xmat))
 
     # --- what a lab sees, what only a twin knows ----------------------------------------------
     def observe(self) -> Measurement:
@@ -188,10 +189,10 @@ class Twin:
         r = self.readout
         return Truth(
             t=self.sample_index * self.period,
-            x1=r.joint_tip_angle(d.qpos),
-            x2=r.tip_rate(d.qvel),
-            z_true=r.z_true(d.qpos, self.hstate),
-            tau=r.tau(d.act),
+            x1=cast(float, r.joint_tip_angle(d.qpos)),
+            x2=cast(float, r.tip_rate(d.qvel)),
+            z_true=cast(float, r.z_true(d.qpos, self.hstate)),
+            tau=cast(float, r.tau(d.act)),
             qpos=d.qpos[self.dofs].copy(),
             cc_residual=self.reduction.cc_residual(d.qpos),
             pressures=r.pressures(d.act),
