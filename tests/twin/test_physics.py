@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from srm.experiments.facts import loop_area, triangular_cycle
 from srm.twin.params import load_params
 from srm.twin.twin import Twin
 
@@ -84,35 +85,6 @@ def test_gravity_sag_matches_cantilever_theory():
     w = params.mass_per_length * 9.81
     theory = -w * params.geometry.length**3 / (6 * params.bending_stiffness)
     assert twin.truth().x1 == pytest.approx(theory, rel=0.05)
-
-
-def triangular_cycle(twin: Twin, period: float, cycles: int = 2):
-    """Quasi-static triangle 0 -> +2 -> -2 -> ... bar; returns tau, x1, and the element's work."""
-    rate = twin.params.sensor.rate
-    n = int(period * rate)
-    t = np.arange(cycles * n) / rate
-    phase = (t / period) % 1.0
-    command = 2.0 * np.where(
-        phase < 0.25, 4 * phase, np.where(phase < 0.75, 2 - 4 * phase, 4 * phase - 4)
-    )
-    taus, xs, work = [], [], []
-    w = 0.0
-    q_prev = twin.truth().qpos
-    for a in command:
-        twin.step(a)
-        tr = twin.truth()
-        restoring = twin.hysteresis_restoring()
-        w += float(restoring @ (tr.qpos - q_prev))  # work done on the element
-        q_prev = tr.qpos
-        taus.append(tr.tau)
-        xs.append(tr.x1)
-        work.append(w)
-    return np.asarray(taus), np.asarray(xs), np.asarray(work), n
-
-
-def loop_area(tau: np.ndarray, x1: np.ndarray) -> float:
-    """Signed area of a closed (tau, x1) loop (shoelace), counter-clockwise positive."""
-    return 0.5 * float(np.sum(x1 * np.roll(tau, -1) - np.roll(x1, -1) * tau))
 
 
 @pytest.fixture(scope="module")
