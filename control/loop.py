@@ -37,23 +37,39 @@ class ClosedLoopResult:
     mode: np.ndarray  # active mode (-1 for single-modal schemes)
     diverged: bool = False
     segments: tuple = field(default=())
+    r1_commanded: np.ndarray | None = None  # rad, the reference as commanded; None: r1
 
     @property
     def error(self) -> np.ndarray:
-        """Tracking error e1 = x1_true - r1 (rad)."""
+        """Tracking error e1 = x1_true - r1 (rad), against the smoothed reference the law uses."""
         return self.x1_true - self.r1
 
-    def rmse(self, segment: str | None = None, *, measured: bool = False) -> float:
-        """RMSE (rad) of x1 - r1 over a named segment of the reference (None/"all": all)."""
+    def rmse(
+        self, segment: str | None = None, *, measured: bool = True, commanded: bool = True
+    ) -> float:
+        """RMSE (rad) over a named segment (None/"all": all). The defaults are the paper's
+        measurement: the sensor's x1 against the reference as commanded (raw steps);
+        ``measured=False`` takes the twin's true x1, ``commanded=False`` the smoothed r1."""
         x = self.x1 if measured else self.x1_true
+        r = self.r1_commanded if commanded and self.r1_commanded is not None else self.r1
         sel = slice(None)
         if segment not in (None, "all"):
             match = [s for s in self.segments if s.name == segment]
             if not match:
                 raise KeyError(f"no segment {segment!r}")
             sel = match[0].slice
-        e = x[sel] - self.r1[sel]
+        e = x[sel] - r[sel]
         return float(np.sqrt(np.mean(e**2)))
+
+    def scores(self, segment: str | None = None) -> dict[str, float]:
+        """The primary RMSE (sensor x1 against the command) and, beside it, the two that each
+        change one thing: the true x1 against the command, the sensor x1 against the smoothed
+        reference (rad)."""
+        return {
+            "rmse": self.rmse(segment),
+            "rmse_true_x1": self.rmse(segment, measured=False),
+            "rmse_smoothed_reference": self.rmse(segment, commanded=False),
+        }
 
     @property
     def saturated_fraction(self) -> float:
@@ -131,4 +147,5 @@ def run_closed_loop(
         mode=mode[cut],
         diverged=diverged,
         segments=reference.segments,
+        r1_commanded=None if reference.commanded is None else reference.commanded[cut].copy(),
     )

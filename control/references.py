@@ -76,6 +76,9 @@ class Reference:
     r2: np.ndarray  # rad/s
     r3: np.ndarray  # rad/s^2
     segments: tuple[Segment, ...] = field(default=())
+    # rad, the reference as commanded (raw steps, sines without their fade-in): what the paper's
+    # RMSE is taken against (its Figs. 4-6 draw raw steps); None: r1 itself
+    commanded: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         _positive("Reference.rate", self.rate)
@@ -93,6 +96,17 @@ class Reference:
                 "Reference r1, r2, r3 must share one shape, got "
                 f"{arrays['r1'].shape}, {arrays['r2'].shape}, {arrays['r3'].shape}"
             )
+        if self.commanded is None:
+            arrays["commanded"] = arrays["r1"]
+        else:
+            a = np.array(self.commanded, dtype=float)
+            if a.shape != arrays["r1"].shape or not np.all(np.isfinite(a)):
+                raise ValueError(
+                    f"Reference.commanded must be finite with shape {arrays['r1'].shape}, "
+                    f"got {a.shape}"
+                )
+            a.flags.writeable = False
+            arrays["commanded"] = a
         for name, a in arrays.items():
             object.__setattr__(self, name, a)
         n = arrays["r1"].size
@@ -127,13 +141,15 @@ class Reference:
                 return seg.slice
         raise KeyError(f"no segment {name!r}; segments: {[s.name for s in self.segments]}")
 
-    def rmse(self, x1: np.ndarray, segment: str | None = None) -> float:
-        """RMSE of x1 - r1 (rad) over the whole reference or one named segment (Tables II-III)."""
+    def rmse(self, x1: np.ndarray, segment: str | None = None, *, commanded: bool = True) -> float:
+        """RMSE (rad) of x1 against the commanded reference (``commanded=False``: against the
+        smoothed r1) over the whole reference or one named segment (Tables II-III)."""
         x1 = np.asarray(x1, dtype=float)
         if x1.shape != self.r1.shape:
             raise ValueError(f"x1 must have shape {self.r1.shape}, got {x1.shape}")
         sel = slice(None) if segment in (None, "all") else self.segment(segment)
-        e = x1[sel] - self.r1[sel]
+        target = cast(np.ndarray, self.commanded) if commanded else self.r1
+        e = x1[sel] - target[sel]
         return float(np.sqrt(np.mean(e**2)))
 
 
@@ -173,6 +189,7 @@ def step_reference(
     r1 = np.full(n, float(initial))
     r2 = np.zeros(n)
     r3 = np.zeros(n)
+    raw = np.full(n, float(initial))
     prev, t_switch = float(initial), 0.0
     for level, d in zip(levels, dwells, strict=True):
         b, db, ddb = quintic_blend((t - t_switch) / blend)
@@ -180,8 +197,9 @@ def step_reference(
         r1 += jump * b
         r2 += jump * db / blend
         r3 += jump * ddb / blend**2
+        raw[t >= t_switch - 0.5 / rate] = level  # the sample nearest the switch commands it
         prev, t_switch = level, t_switch + d
-    return Reference(rate, r1, r2, r3, (Segment(name, 0, n),))
+    return Reference(rate, r1, r2, r3, (Segment(name, 0, n),), commanded=raw)
 
 
 def sine_reference(
@@ -216,7 +234,8 @@ def sine_reference(
     r1 = offset + amplitude * w * s
     r2 = amplitude * (dw * s + w * w0 * c)
     r3 = amplitude * (ddw * s + 2.0 * dw * w0 * c - w * w0**2 * s)
-    return Reference(rate, r1, r2, r3, (Segment(name, 0, n),))
+    raw = offset + amplitude * s  # the fade-in is the controller's, not the command's
+    return Reference(rate, r1, r2, r3, (Segment(name, 0, n),), commanded=raw)
 
 
 def concatenate(*refs: Reference) -> Reference:
@@ -247,6 +266,7 @@ def concatenate(*refs: Reference) -> Reference:
         np.concatenate([r.r2 for r in refs]),
         np.concatenate([r.r3 for r in refs]),
         tuple(segments),
+        commanded=np.concatenate([cast(np.ndarray, r.commanded) for r in refs]),
     )
 
 

@@ -316,7 +316,8 @@ def run(args: argparse.Namespace) -> int:
         elapsed=time.perf_counter() - t0,
         extra_files=[path],
         headlines=[
-            f"{args.scheme}, k_I = {args.k_i:g}: RMSE of x1 - r1 (rad): {rmse}{status}",
+            f"{args.scheme}, k_I = {args.k_i:g}: RMSE of the sensor x1 against the command "
+            f"(rad): {rmse}{status}",
             f"{path}: {path.stat().st_size / 1e6:.2f} MB; open it with: rerun {path}",
         ],
     )

@@ -69,6 +69,9 @@ RESULTS_PARQUET = "results.parquet"
 SWEEP_MD = "sweep.md"
 SWEEP_JSON = "sweep.json"  # the resolved spec and the run's counts
 TASK_FORMAT = "srm-sweep-task/1"  # in every key: a change to what a task computes bumps it
+# In every evaluate key: "rmse" is the sensor's x1 against the reference as commanded (the
+# paper's measurement), beside the true-x1 and smoothed-reference scores (ClosedLoopResult.scores)
+EVALUATE_FORMAT = "scores/2"
 KINDS = ("identify", "data", "train", "evaluate", "simulate")
 STAGES = ("identify", "train", "evaluate")  # what a spec may ask for (data comes with train)
 BANDS = ("low_omega", "high_omega")
@@ -608,6 +611,7 @@ def build_graph(spec: Spec) -> Graph:
                                     "k_i": k_i,
                                     "seed": seed,
                                     "reference": ref,
+                                    "measurement": EVALUATE_FORMAT,
                                 },
                                 deps,
                                 payload={"params": _ptable(twin), "model_params": _ptable(model)},
@@ -835,10 +839,12 @@ def _evaluate(task: Task, folder: Path, out: Path) -> dict[str, Any]:
         "diverged": bool(result.diverged),
         "samples": int(result.t.size),
         "saturated_fraction": float(result.saturated_fraction),
-        "rmse": None if result.diverged else _finite(result.rmse()),
     }
-    for seg in reference.segments:
-        metrics[f"rmse_{seg.name}"] = None if result.diverged else _finite(result.rmse(seg.name))
+    # "rmse", "rmse_true_x1", "rmse_smoothed_reference", then each with "_SEGMENT"
+    for seg in (None, *(s.name for s in reference.segments)):
+        for name, value in result.scores(seg).items():
+            col = name if seg is None else f"{name}_{seg}"
+            metrics[col] = None if result.diverged else _finite(value)
     return metrics
 
 

@@ -2,7 +2,10 @@
 
 Every scheme runs on the same combined reference (a step segment, then a sine segment) against a
 fresh twin with the same seed; the controllers see only the sensor's x1, x2 and the identified
-plant model. RMSE is taken on the twin's true tip angle (the paper could only use its sensor's).
+plant model. The tables hold the paper's measurement: RMSE of the sensor's x1 against the reference
+as commanded (raw steps, as its Figs. 4-6 draw them). Beside them, ``secondary`` holds the two that
+each change one thing: the twin's true x1 against the command, and the sensor's x1 against the
+smoothed reference the law tracks.
 """
 
 from __future__ import annotations
@@ -102,10 +105,14 @@ def run_scheme(
     return run_closed_loop(plant, controller, reference), plant
 
 
-def rmse_row(result: ClosedLoopResult) -> dict[str, float]:
+SECONDARY = ("rmse_true_x1", "rmse_smoothed_reference")  # ClosedLoopResult.scores, after "rmse"
+
+
+def rmse_row(result: ClosedLoopResult, score: str = "rmse") -> dict[str, float]:
+    """One ``ClosedLoopResult.scores`` entry per segment (inf for a diverged run)."""
     if result.diverged:
         return {seg: math.inf for seg in SEGMENTS}
-    return {seg: result.rmse(None if seg == "all" else seg) for seg in SEGMENTS}
+    return {seg: result.scores(None if seg == "all" else seg)[score] for seg in SEGMENTS}
 
 
 def run_status(result: ClosedLoopResult) -> dict[str, Any]:
@@ -208,9 +215,23 @@ def _cell(value: float | None, status: dict[str, Any] | None) -> str:
     return "diverged" if status is not None and status["diverged"] else "not measured"
 
 
+MEASUREMENT = {
+    "rmse": "the sensor's x1 against the reference as commanded (raw steps): the paper's",
+    "rmse_true_x1": "the twin's true x1 against the commanded reference",
+    "rmse_smoothed_reference": "the sensor's x1 against the smoothed reference the law tracks",
+}
+
+
 def results_markdown(results: dict[str, Any]) -> str:
     runs = results.get("runs", {})
-    lines = ["# Tracking RMSE (rad) on the twin, beside the paper", ""]
+    lines = [
+        "# Tracking RMSE (rad) on the twin, beside the paper",
+        "",
+        f"Every table's RMSE is {MEASUREMENT['rmse']} measurement. The secondary table of each "
+        f"k_I gives {MEASUREMENT['rmse_true_x1']}, and {MEASUREMENT['rmse_smoothed_reference']} "
+        "(a quintic blend of 0.5 s per step, sines faded in).",
+        "",
+    ]
     for key, ki, schemes in RUNS:
         lines += [
             f"## k_I = {ki:g} (paper Table {'II' if key == 'ki_4' else 'III'})",
@@ -226,6 +247,25 @@ def results_markdown(results: dict[str, Any]) -> str:
             ]
             lines.append(f"| {seg} | " + " | ".join(cells) + " |")
         lines.append("")
+        sec = results.get("secondary")
+        if sec:
+            lines += [
+                "Secondary: true x1 against the command / sensor x1 against the smoothed "
+                "reference.",
+                "",
+                "| segment | " + " | ".join(schemes) + " |",
+                "| --- |" + " --- |" * len(schemes),
+            ]
+            for seg in SEGMENTS:
+                cells = [
+                    " / ".join(
+                        _cell(sec[score][key][s][seg], runs.get(key, {}).get(s))
+                        for score in SECONDARY
+                    )
+                    for s in schemes
+                ]
+                lines.append(f"| {seg} | " + " | ".join(cells) + " |")
+            lines.append("")
     # Only what did not run cleanly is listed: a diverged run and actuator saturation.
     notes = []
     for key, by in runs.items():
@@ -349,6 +389,10 @@ def run_tracking(
             # keep: run_scheme built the plant with plant_cls=RecordingPlant
             recorded = (result, cast(RecordingPlant, loop_plant))
     tables = {key: {s: rmse_row(r) for s, r in by.items()} for key, by in runs.items()}
+    secondary = {
+        score: {key: {s: rmse_row(r, score) for s, r in by.items()} for key, by in runs.items()}
+        for score in SECONDARY
+    }
     statuses = {key: {s: run_status(r) for s, r in by.items()} for key, by in runs.items()}
     red = {
         f"multi_modal_vs_baseline_sine_{k}": reduction(
@@ -366,6 +410,8 @@ def run_tracking(
         }
     results: dict[str, Any] = {
         "tables": tables,
+        "secondary": secondary,
+        "measurement": MEASUREMENT,
         "estimators": est_rows,
         "reductions": red,
         "findings": findings(tables, statuses),

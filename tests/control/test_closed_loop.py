@@ -90,7 +90,7 @@ def test_every_scheme_same_seed_same_trajectory(scheme: str, plant_kind: str) ->
     assert np.all(np.abs(a.tau_applied) <= plant.tau_limit)
     # With a model of the right rod the loop tracks: the integrator never winds up to rho1.
     assert np.abs(a.xi).max() < 0.5 * BaselineGains().rho1
-    assert a.rmse() < 0.1
+    assert a.rmse(measured=False, commanded=False) < 0.1  # the law tracks what it is given
     if scheme == "baseline":
         assert np.all(a.z_hat == 0.0)
     if scheme == "multi_modal":

@@ -71,10 +71,32 @@ def test_rmse_per_segment() -> None:
     ref = combined_reference(rate=25.0)
     x1 = ref.r1.copy()
     x1[ref.segment("sine")] += 0.1
-    assert ref.rmse(x1, "step") == 0.0
-    assert ref.rmse(x1, "sine") == pytest.approx(0.1)
+    assert ref.rmse(x1, "step", commanded=False) == 0.0
+    assert ref.rmse(x1, "sine", commanded=False) == pytest.approx(0.1)
     n_sine = ref.segment("sine").stop - ref.segment("sine").start
-    assert ref.rmse(x1) == pytest.approx(0.1 * np.sqrt(n_sine / ref.n))
+    assert ref.rmse(x1, commanded=False) == pytest.approx(0.1 * np.sqrt(n_sine / ref.n))
+
+
+def test_a_perfectly_tracked_blend_scores_the_blend_against_the_raw_step() -> None:
+    # x1 = the blended r1 exactly: against the raw steps each jump J costs
+    # J^2 blend int_0^1 (1 - b)^2 du = J^2 blend 181/462 of squared error (b: the quintic blend).
+    levels, dwell, blend, rate = [0.4, -0.3, 0.7, 0.0], 5.0, 0.5, 2000.0
+    ref = step_reference(levels, dwell=dwell, blend=blend, rate=rate)
+    jumps = np.diff([0.0, *levels])
+    mse = np.sum(jumps**2) * blend * 181.0 / 462.0 / (len(levels) * dwell)
+    assert ref.rmse(ref.r1) == pytest.approx(np.sqrt(mse), rel=2e-3)
+    assert ref.rmse(ref.r1, commanded=False) == 0.0
+    assert np.all(ref.commanded[: round(dwell * rate)] == levels[0])  # raw: on from t = 0
+
+
+def test_a_faded_sine_is_commanded_without_its_fade() -> None:
+    ref = sine_reference(0.3, 0.2, duration=10.0, rate=25.0, fade_in=2.5)
+    t = ref.t
+    np.testing.assert_allclose(ref.commanded, 0.3 * np.sin(2 * np.pi * 0.2 * t), atol=1e-15)
+    assert ref.rmse(ref.commanded) == 0.0
+    assert ref.rmse(ref.r1) > 0.0
+    joined = concatenate(step_reference([0.2], dwell=2.0, rate=25.0), ref)
+    np.testing.assert_array_equal(joined.commanded[50:], ref.commanded)
 
 
 def test_concatenate_merges_and_checks_rates() -> None:
