@@ -52,12 +52,14 @@ class ClosedLoopResult:
         ``measured=False`` takes the twin's true x1, ``commanded=False`` the smoothed r1."""
         x = self.x1 if measured else self.x1_true
         r = self.r1_commanded if commanded and self.r1_commanded is not None else self.r1
-        sel = slice(None)
-        if segment not in (None, "all"):
+        sel = np.ones(x.size, dtype=bool)
+        if segment not in (None, "all"):  # every segment of that name (blocks repeat names)
             match = [s for s in self.segments if s.name == segment]
             if not match:
                 raise KeyError(f"no segment {segment!r}")
-            sel = match[0].slice
+            sel[:] = False
+            for seg in match:
+                sel[seg.start : seg.stop] = True
         e = x[sel] - r[sel]
         return float(np.sqrt(np.mean(e**2)))
 

@@ -48,6 +48,59 @@ def quintic_blend(u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return b, db, ddb
 
 
+def _finite(name: str, value: float) -> float:
+    if not (isinstance(value, int | float) and math.isfinite(value)):
+        raise ValueError(f"{name} must be a finite number, got {value!r}")
+    return float(value)
+
+
+def _nonnegative(name: str, value: float) -> float:
+    if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+        raise ValueError(f"{name} must be a finite number >= 0 s, got {value!r}")
+    return float(value)
+
+
+def _below_nyquist(name: str, frequency: float, rate: float) -> float:
+    frequency = _positive(name, frequency)
+    if frequency >= rate / 2:
+        raise ValueError(f"{name} must be < rate/2 = {rate / 2} Hz, got {frequency}")
+    return frequency
+
+
+def _quintic_integral(u: np.ndarray) -> np.ndarray:
+    """Q(u) = int_0^u b: 0 for u <= 0, u^4 (5/2 - 3u + u^2) on [0, 1], u - 1/2 for u >= 1."""
+    u = np.asarray(u, dtype=float)
+    v = np.clip(u, 0.0, 1.0)
+    return np.where(u >= 1.0, u - 0.5, v**4 * (2.5 - 3.0 * v + v**2))
+
+
+def _envelope(
+    t: np.ndarray, fade_in: float, fade_out: float, end: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """w, w', w'' of w(t) = b(t / fade_in) b((end - t) / fade_out); a zero fade is w = 1."""
+    n = t.size
+    w, dw, ddw = np.ones(n), np.zeros(n), np.zeros(n)
+    if fade_in > 0:
+        w, dw, ddw = quintic_blend(t / fade_in)
+        dw, ddw = dw / fade_in, ddw / fade_in**2
+    if fade_out > 0:
+        v, dv, ddv = quintic_blend((end - t) / fade_out)
+        dv, ddv = -dv / fade_out, ddv / fade_out**2
+        w, dw, ddw = w * v, dw * v + w * dv, ddw * v + 2.0 * dw * dv + w * ddv
+    return w, dw, ddw
+
+
+def _modulate(
+    x: tuple[np.ndarray, np.ndarray, np.ndarray], w: tuple[np.ndarray, np.ndarray, np.ndarray]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(w x), (w x)', (w x)'' from x, x', x'' and w, w', w'' (Leibniz)."""
+    return (
+        w[0] * x[0],
+        w[1] * x[0] + w[0] * x[1],
+        w[2] * x[0] + 2.0 * w[1] * x[1] + w[0] * x[2],
+    )
+
+
 @dataclass(frozen=True)
 class Segment:
     """A named sample range [start, stop) of a reference (e.g. "step", "sine")."""
@@ -135,19 +188,36 @@ class Reference:
         return self.n / self.rate
 
     def segment(self, name: str) -> slice:
-        """The sample range of the named segment (the first with that name)."""
-        for seg in self.segments:
-            if seg.name == name:
-                return seg.slice
-        raise KeyError(f"no segment {name!r}; segments: {[s.name for s in self.segments]}")
+        """The sample range of the one segment with that name (several: use ``mask``)."""
+        found = [seg for seg in self.segments if seg.name == name]
+        if not found:
+            raise KeyError(f"no segment {name!r}; segments: {[s.name for s in self.segments]}")
+        if len(found) > 1:
+            raise ValueError(
+                f"segment {name!r} occurs {len(found)} times; use Reference.mask({name!r}) for "
+                "all of them or Reference.segments for each"
+            )
+        return found[0].slice
+
+    def mask(self, name: str | None = None) -> np.ndarray:
+        """Boolean (n,) mask of every segment with that name (None/"all": every sample)."""
+        if name in (None, "all"):
+            return np.ones(self.n, dtype=bool)
+        found = [seg for seg in self.segments if seg.name == name]
+        if not found:
+            raise KeyError(f"no segment {name!r}; segments: {[s.name for s in self.segments]}")
+        m = np.zeros(self.n, dtype=bool)
+        for seg in found:
+            m[seg.slice] = True
+        return m
 
     def rmse(self, x1: np.ndarray, segment: str | None = None, *, commanded: bool = True) -> float:
         """RMSE (rad) of x1 against the commanded reference (``commanded=False``: against the
-        smoothed r1) over the whole reference or one named segment (Tables II-III)."""
+        smoothed r1) over the whole reference or all segments of one name (Tables II-III)."""
         x1 = np.asarray(x1, dtype=float)
         if x1.shape != self.r1.shape:
             raise ValueError(f"x1 must have shape {self.r1.shape}, got {x1.shape}")
-        sel = slice(None) if segment in (None, "all") else self.segment(segment)
+        sel = self.mask(segment)
         target = cast(np.ndarray, self.commanded) if commanded else self.r1
         e = x1[sel] - target[sel]
         return float(np.sqrt(np.mean(e**2)))
@@ -211,9 +281,14 @@ def sine_reference(
     offset: float = 0.0,
     phase: float = 0.0,
     fade_in: float = 0.0,
+    fade_out: float = 0.0,
     name: str = "sine",
 ) -> Reference:
-    """r1 = offset + A w(t) sin(2 pi f t + phase), exact r2 and r3; w: quintic fade-in (0: none)."""
+    """r1 = offset + A w(t) sin(2 pi f t + phase), exact r2 and r3; w: quintic fade-in (0: none).
+
+    ``fade_out`` > 0 multiplies w by b((duration - t) / fade_out): r1 - offset, r2 and r3 reach 0
+    at t = duration, the first sample after this reference (where a following block starts).
+    """
     rate = _positive("rate", rate)
     frequency = _positive("frequency", frequency)
     if not math.isfinite(amplitude):
@@ -224,13 +299,8 @@ def sine_reference(
     t = np.arange(n) / rate
     w0 = 2.0 * math.pi * frequency
     s, c = np.sin(w0 * t + phase), np.cos(w0 * t + phase)
-    if fade_in > 0:
-        w, dw, ddw = quintic_blend(t / fade_in)
-        dw, ddw = dw / fade_in, ddw / fade_in**2
-    elif fade_in == 0:
-        w, dw, ddw = np.ones(n), np.zeros(n), np.zeros(n)
-    else:
-        raise ValueError(f"fade_in must be >= 0 s, got {fade_in}")
+    fade_in = _nonnegative("fade_in", fade_in)
+    w, dw, ddw = _envelope(t, fade_in, _nonnegative("fade_out", fade_out), n / rate)
     r1 = offset + amplitude * w * s
     r2 = amplitude * (dw * s + w * w0 * c)
     r3 = amplitude * (ddw * s + 2.0 * dw * w0 * c - w * w0**2 * s)
@@ -280,7 +350,9 @@ class CombinedConfig:
     window classifies every sample as high-omega (at 0.125 Hz it misses about 20 %); 1/7 and 1/6 Hz
     have whole-sample periods at 25, 40, 50, 100, ... Hz, so every block ends exactly where the next
     begins. The sine
-    segment starts from the last level 0 with a quintic fade-in over its first half period; each
+    segment starts from the last level 0 with a quintic fade-in over ``blend`` (the steps' blend:
+    the score is taken against the un-faded command, so the smoothing is as short as Assumption 2
+    allows, and the same for every jump of the command); each
     later frequency starts at an upward zero crossing with amplitude A_k = A_0 f_0 / f_k, so r2
     (= 2 pi A f there) and r3 (= 0 there) are continuous.
     """
@@ -324,7 +396,233 @@ def combined_reference(
                 f,
                 duration=n / rate,
                 rate=rate,
-                fade_in=0.5 / f if k == 0 else 0.0,
+                fade_in=cfg.blend if k == 0 else 0.0,
             )
         )
     return concatenate(steps, *blocks)
+
+
+def chirp_reference(
+    amplitude: float,
+    f0: float,
+    f1: float,
+    *,
+    duration: float,
+    rate: float = DEFAULT_RATE,
+    fade_in: float = 0.0,
+    offset: float = 0.0,
+    name: str = "chirp",
+) -> Reference:
+    """r1 = offset + A w(t) sin(phi), phi = 2 pi (f0 t + (f1 - f0) t^2 / (2 T)), T = duration.
+
+    The instantaneous frequency phi' / (2 pi) = f0 + (f1 - f0) t / T sweeps f0 -> f1 linearly; r2
+    and r3 are exact (phi'' = 2 pi (f1 - f0) / T and the fade-in w's derivatives included). The
+    command is the un-faded chirp.
+    """
+    rate = _positive("rate", rate)
+    f0 = _below_nyquist("f0", f0, rate)
+    f1 = _below_nyquist("f1", f1, rate)
+    amplitude = _finite("amplitude", amplitude)
+    offset = _finite("offset", offset)
+    duration = _positive("duration", duration)
+    n = _samples(duration, rate)
+    t = np.arange(n) / rate
+    phi = 2.0 * math.pi * (f0 * t + (f1 - f0) * t**2 / (2.0 * duration))
+    om = 2.0 * math.pi * (f0 + (f1 - f0) * t / duration)  # phi'
+    al = 2.0 * math.pi * (f1 - f0) / duration  # phi''
+    s, c = np.sin(phi), np.cos(phi)
+    x = (amplitude * s, amplitude * om * c, amplitude * (al * c - om**2 * s))
+    w = _envelope(t, _nonnegative("fade_in", fade_in), 0.0, n / rate)
+    r1, r2, r3 = _modulate(x, w)
+    return Reference(rate, offset + r1, r2, r3, (Segment(name, 0, n),), commanded=offset + x[0])
+
+
+# The triangle's default corner: a tenth of the period (a fifth of the half period), at least 4
+# samples. Rounding a corner over c seconds costs (5/8) A f c of peak (A/16 at P/10) and asks for a
+# peak r3 of 30 A f^2 / kappa at c = kappa P/2 (150 A f^2, about 3.8x a same-amplitude sine's
+# (2 pi f)^2 A): corners stay sharp next to the sines the schemes are tuned on, while r3 stays
+# bounded (Assumption 2) and is spread over at least 4 control samples so the discrete law sees a
+# resolved pulse rather than a one-sample kick.
+TRIANGLE_CORNER_FRACTION = 0.2  # of the half period
+TRIANGLE_CORNER_SAMPLES = 4
+
+
+def triangle_reference(
+    amplitude: float,
+    frequency: float,
+    *,
+    duration: float,
+    rate: float = DEFAULT_RATE,
+    corner: float | None = None,
+    offset: float = 0.0,
+    name: str = "triangle",
+) -> Reference:
+    """Triangle wave from offset going up, peaks offset +- A, slope +-4 A f; corners rounded.
+
+    The command is the raw triangle. In r1 the slope r2 switches between +-4 A f through a quintic
+    blend over ``corner`` s centred on each corner (r1 its exact integral; |r3| <= 15 A f / corner
+    there, 15.5 A f / corner in the start), so r1 stays (5/8) A f corner inside each raw peak and
+    equals the command elsewhere. At t = 0 the slope rises from 0 over the first ``corner`` s as
+    r2 = 4 A f (b + b'/2)(t / corner), whose integral meets the raw ramp at t = corner (r2 peaks at
+    1.55 x 4 A f there). ``corner`` None: max(period / 10, 4 samples).
+    """
+    rate = _positive("rate", rate)
+    frequency = _below_nyquist("frequency", frequency, rate)
+    amplitude = _finite("amplitude", amplitude)
+    offset = _finite("offset", offset)
+    duration = _positive("duration", duration)
+    half = 0.5 / frequency
+    if corner is None:
+        corner = max(TRIANGLE_CORNER_FRACTION * half, TRIANGLE_CORNER_SAMPLES / rate)
+    corner = _positive("corner", corner)
+    if corner >= half:
+        raise ValueError(
+            f"corner must be < half period = {half} s (frequency {frequency} Hz), got {corner}"
+        )
+    n = _samples(duration, rate)
+    t = np.arange(n) / rate
+    slope = 4.0 * amplitude * frequency
+    # Corner j at t_j = (j + 1/2) / (2 f): peak offset + (-1)^j A, slope (-1)^j S -> -(-1)^j S.
+    # Each sample belongs to its nearest corner; corner blends do not overlap (corner < half).
+    j = np.maximum(np.rint(2.0 * frequency * t - 0.5), 0.0)
+    t_j = (j + 0.5) * half
+    sign = 1.0 - 2.0 * (j % 2)
+    before = sign * slope
+    jump = -2.0 * before
+    dt = t - t_j
+    u = dt / corner + 0.5
+    b, db, _ = quintic_blend(u)
+    raw = offset + sign * amplitude + before * dt + jump * np.maximum(dt, 0.0)
+    r1 = offset + sign * amplitude + before * dt + jump * corner * _quintic_integral(u)
+    r2 = before + jump * b
+    r3 = jump * db / corner
+    # The start: slope 0 -> S as S (b + b'/2)(t / corner), int_0^1 (b + b'/2) = 1, in place of S.
+    start = t < corner
+    u0 = t[start] / corner
+    b0, db0, ddb0 = quintic_blend(u0)
+    r1[start] += slope * corner * (_quintic_integral(u0) + 0.5 * b0 - u0)
+    r2[start] += slope * (b0 + 0.5 * db0 - 1.0)
+    r3[start] += slope * (db0 + 0.5 * ddb0) / corner
+    return Reference(rate, r1, r2, r3, (Segment(name, 0, n),), commanded=raw)
+
+
+def random_reference(
+    rms: float,
+    f_lo: float,
+    f_hi: float,
+    *,
+    duration: float,
+    rate: float = DEFAULT_RATE,
+    seed: int,
+    fade_in: float | None = None,
+    offset: float = 0.0,
+    name: str = "random",
+) -> Reference:
+    """r1 = offset + w(t) a sum_k sin(2 pi k t / T + theta_k), f_lo <= k / T <= f_hi, T = duration.
+
+    Equal amplitudes a = rms sqrt(2 / K) over the K grid frequencies in the band make the un-faded
+    signal's RMS over the duration exactly ``rms`` (the sines are orthogonal on the sample grid);
+    phases theta_k ~ U[0, 2 pi) from ``np.random.default_rng(seed)``; r2, r3 exact (by inverse
+    FFT of the line spectrum). The command is the un-faded signal. ``fade_in`` None: one period of
+    the lowest grid frequency f_min: the envelope then adds at most 1.9 f_min x and 5.8 f_min^2 x
+    to r2 and r3, below the slowest line's own 2 pi f_min x and (2 pi f_min)^2 x.
+    """
+    rate = _positive("rate", rate)
+    rms = _positive("rms", rms)
+    f_lo = _positive("f_lo", f_lo)
+    f_hi = _below_nyquist("f_hi", f_hi, rate)
+    if f_lo > f_hi:
+        raise ValueError(f"f_lo must be <= f_hi = {f_hi} Hz, got {f_lo}")
+    offset = _finite("offset", offset)
+    duration = _positive("duration", duration)
+    if not (isinstance(seed, int | np.integer) and not isinstance(seed, bool) and seed >= 0):
+        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+    n = _samples(duration, rate)
+    period = n / rate  # T, exact on the grid
+    k = np.arange(math.ceil(f_lo * period - 1e-9), math.floor(f_hi * period + 1e-9) + 1)
+    k = k[(k >= 1) & (2 * k < n)]
+    if k.size == 0:
+        raise ValueError(
+            f"f_lo..f_hi = {f_lo}..{f_hi} Hz holds no multiple of 1/duration = {1 / period} Hz; "
+            "widen the band or lengthen the duration"
+        )
+    theta = np.random.default_rng(seed).uniform(0.0, 2.0 * math.pi, k.size)
+    a = rms * math.sqrt(2.0 / k.size)
+    spectrum = np.zeros(n // 2 + 1, dtype=complex)
+    spectrum[k] = 0.5 * n * a * np.exp(1j * (theta - 0.5 * math.pi))  # irfft -> a sin(...)
+    om = 2.0 * math.pi * k / period
+    x = []
+    for factor in (1.0, 1j * om, -(om**2)):
+        line = np.zeros_like(spectrum)
+        line[k] = spectrum[k] * factor
+        x.append(np.fft.irfft(line, n))
+    t = np.arange(n) / rate
+    fade = period / k[0] if fade_in is None else _nonnegative("fade_in", fade_in)
+    r1, r2, r3 = _modulate((x[0], x[1], x[2]), _envelope(t, fade, 0.0, period))
+    return Reference(rate, offset + r1, r2, r3, (Segment(name, 0, n),), commanded=offset + x[0])
+
+
+def blocks_reference(
+    levels: Sequence[float],
+    frequencies: Sequence[float],
+    *,
+    block: float,
+    amplitude: float,
+    rate: float = DEFAULT_RATE,
+    blend: float = DEFAULT_BLEND,
+    fade: float | None = None,
+    initial: float = 0.0,
+    step_name: str = "step",
+    sine_name: str = "sine",
+) -> Reference:
+    """Alternating blocks: hold levels[i] for ``block`` s, then a sine of A around it, i = 0, 1, ...
+
+    Step block i is ``step_reference`` from the previous level (``initial`` first); sine block i is
+    ``sine_reference`` at frequencies[i] with offset levels[i] over the whole number of periods
+    nearest ``block`` s (at least one; rounded to whole samples), faded in and out over ``fade`` s
+    (None: half a period, so the fade's r3 of at most 23 A f^2 stays below the sine's
+    (2 pi f)^2 A = 39 A f^2). It ends at rest on its offset, where the next step starts: r1, r2, r3
+    are continuous at every joint. Segments alternate ``step_name``, ``sine_name`` (repeated
+    names: select all blocks of a kind with ``Reference.mask``).
+    """
+    rate = _positive("rate", rate)
+    block = _positive("block", block)
+    amplitude = _finite("amplitude", amplitude)
+    initial = _finite("initial", initial)
+    levels = [float(v) for v in levels]
+    if not levels or not all(math.isfinite(v) for v in levels):
+        raise ValueError(f"levels must be a non-empty sequence of finite angles, got {levels!r}")
+    freqs = [float(f) for f in frequencies]
+    if len(freqs) != len(levels):
+        raise ValueError(f"frequencies must give one per level ({len(levels)}), got {len(freqs)}")
+    for i, f in enumerate(freqs):
+        _below_nyquist(f"frequencies[{i}]", f, rate)
+    if fade is not None:
+        _nonnegative("fade", fade)
+    if step_name == sine_name:
+        raise ValueError(f"step_name and sine_name must differ, got {step_name!r} twice")
+    refs = []
+    prev = initial
+    for level, f in zip(levels, freqs, strict=True):
+        refs.append(
+            step_reference(
+                [level], dwell=block, rate=rate, blend=blend, initial=prev, name=step_name
+            )
+        )
+        periods = max(1, math.floor(block * f + 0.5))  # nearest, ties up
+        n = max(1, round(periods / f * rate))
+        fd = 0.5 / f if fade is None else fade
+        refs.append(
+            sine_reference(
+                amplitude,
+                f,
+                duration=n / rate,
+                rate=rate,
+                offset=level,
+                fade_in=fd,
+                fade_out=fd,
+                name=sine_name,
+            )
+        )
+        prev = level
+    return concatenate(*refs)

@@ -47,6 +47,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "sweep",
         "parameter studies on Dask: one task per result, reruns compute what is missing",
     ),
+    "evaluate": (
+        "evaluate",
+        "the evaluation over seeds: intervals, paired findings, a reference suite, ablations",
+    ),
 }
 MUJOCO_LOG = "mujoco.log"  # in DIR: MuJoCo's own log file (its warnings, e.g. on a divergence)
 

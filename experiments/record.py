@@ -307,7 +307,8 @@ def run(args: argparse.Namespace) -> int:
         live=live_stream(args),
         info={"k_I": args.k_i, "seed": args.seed, "params_digest": params.digest()},
     )
-    rmse = ", ".join(f"{s.name} {result.rmse(s.name):.4f}" for s in reference.segments)
+    names = dict.fromkeys(s.name for s in reference.segments)
+    rmse = ", ".join(f"{name} {result.rmse(name):.4f}" for name in names)
     status = " (diverged: stopped early)" if result.diverged else ""
     summary(
         "record",

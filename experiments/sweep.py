@@ -45,6 +45,7 @@ import os
 import time
 import tomllib
 import traceback
+import zlib
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -70,8 +71,9 @@ SWEEP_MD = "sweep.md"
 SWEEP_JSON = "sweep.json"  # the resolved spec and the run's counts
 TASK_FORMAT = "srm-sweep-task/1"  # in every key: a change to what a task computes bumps it
 # In every evaluate key: "rmse" is the sensor's x1 against the reference as commanded (the
-# paper's measurement), beside the true-x1 and smoothed-reference scores (ClosedLoopResult.scores)
-EVALUATE_FORMAT = "scores/2"
+# paper's measurement), beside the true-x1 and smoothed-reference scores (ClosedLoopResult.scores);
+# every reference smoothed only over the steps' 0.5 s blend (control.references.DEFAULT_BLEND)
+EVALUATE_FORMAT = "scores/3"
 KINDS = ("identify", "data", "train", "evaluate", "simulate")
 STAGES = ("identify", "train", "evaluate")  # what a spec may ask for (data comes with train)
 BANDS = ("low_omega", "high_omega")
@@ -80,9 +82,14 @@ SCHEME_BANDS = {
     "low_omega": ("low_omega",),
     "high_omega": ("high_omega",),
     "multi_modal": ("low_omega", "high_omega"),
+    # srm.experiments.track.VARIANTS: the evaluation's variants and ablations
+    "multi_modal_causal": ("low_omega", "high_omega"),
+    "baseline_lyapunov": (),
+    "mixed": ("mixed",),  # one LSTM trained on both bands' data (a train task over both)
+    "oracle": (),
 }
 REPORTS = ("table", "tradeoff", "conditions")
-FAMILIES = ("sine", "step", "combined")
+FAMILIES = ("sine", "step", "combined", "chirp", "triangle", "random", "blocks")
 COMBINED_KEYS = ("step_levels", "dwell", "sine_amplitude", "sine_frequencies", "sine_periods")
 MIN_REFERENCE_S = 10.0  # s: the multi-modal classifier's 8 s window fits in every reference
 SLURM_KEYS: dict[str, type | tuple[type, ...]] = {
@@ -111,6 +118,7 @@ SPEC_KEYS = (
     "identify",
     "estimator",
     "evaluate",
+    "robustness",
     "report",
     "cluster",
     "quick",
@@ -158,6 +166,10 @@ class Spec:
     hypers: tuple[Hyper, ...]
     evaluate: dict[str, Any]
     references: tuple[dict[str, Any], ...]  # one per closed-loop reference, expanded
+    # per reference: the (schemes, k_i) it runs (evaluate.schemes and .k_i unless it names its own)
+    reference_runs: tuple[tuple[tuple[str, ...], tuple[float, ...]], ...]
+    # twins drawn around each condition's by srm.twin.profiles.perturb, tracked with its estimators
+    robustness: dict[str, Any]
     report: dict[str, Any]
     slurm: dict[str, Any]
     quick: bool
@@ -344,12 +356,31 @@ def parse_spec(raw: dict[str, Any], *, path: str | Path = "<spec>", quick: bool 
     ]
     bound = float(check.number(ev.get("bound", 0.05), "evaluate.bound", lo=0.0, lo_open=True))
     evaluate = {"schemes": schemes, "k_i": k_i, "bound": bound}
-    references = []
+    references: list[dict[str, Any]] = []
+    reference_runs: list[tuple[tuple[str, ...], tuple[float, ...]]] = []
     for j, ref in enumerate(check.sequence(ev.get("reference", []), "evaluate.reference")):
-        references += _references(check, check.mapping(ref, f"evaluate.reference[{j}]"), j, rate)
+        ref = dict(check.mapping(ref, f"evaluate.reference[{j}]"))
+        f = f"evaluate.reference[{j}]"
+        own_schemes = tuple(
+            check.strings(ref.pop("schemes", schemes), f"{f}.schemes", tuple(SCHEME_BANDS))
+        )
+        own_k_i = tuple(
+            float(check.number(v, f"{f}.k_i[{i}]", lo=0.0, hi=1e3, lo_open=True))
+            for i, v in enumerate(_listed(check, ref, "k_i", k_i, f"{f}.k_i"))
+        )
+        ref.pop("k_i", None)
+        if not own_schemes:
+            raise check.error(f"{f}.schemes", [], "a non-empty list of schemes")
+        expanded = _references(check, ref, j, rate)
+        for r in expanded:
+            if any(r["name"] == other["name"] for other in references):
+                raise check.error(f"{f}.name", r["name"], "a name no other reference has")
+        references += expanded
+        reference_runs += [(own_schemes, own_k_i)] * len(expanded)
     if "evaluate" in stages and not references:
         raise check.error("evaluate.reference", [], "at least one [[evaluate.reference]] table")
 
+    robustness = _robustness(check, data.get("robustness", {}), base, references, schemes)
     rep = check.mapping(data.get("report", {}), "report")
     report = {
         "kind": check.string(rep.get("kind", "table"), "report.kind", REPORTS),
@@ -377,11 +408,62 @@ def parse_spec(raw: dict[str, Any], *, path: str | Path = "<spec>", quick: bool 
         hypers=hypers,
         evaluate=evaluate,
         references=tuple(references),
+        reference_runs=tuple(reference_runs),
+        robustness=robustness,
         report=report,
         slurm=slurm,
         quick=quick,
         raw=raw,
     )
+
+
+def _robustness(
+    check: FileCheck,
+    table: Any,
+    base: SRMParams,
+    references: list[dict[str, Any]],
+    schemes: list[str],
+) -> dict[str, Any]:
+    """[robustness]: draws per seed, the schemes, one reference by name, k_i and the groups of
+    relative spreads ({group: {"section.key": spread}}, srm.twin.profiles.perturb)."""
+    from srm.twin.profiles import perturb
+
+    rob = check.mapping(table, "robustness")
+    if not rob:
+        return {}
+    allowed = ("draws", "schemes", "reference", "k_i", "groups")
+    for k in rob:
+        if k not in allowed:
+            raise check.error(f"robustness.{k}", rob[k], f"one of {allowed}")
+    names = [r["name"] for r in references]
+    ref = check.string(rob.get("reference"), "robustness.reference", tuple(names))
+    groups = {}
+    for g, spreads in check.mapping(rob.get("groups", {}), "robustness.groups").items():
+        spreads = dict(check.mapping(spreads, f"robustness.groups.{g}"))
+        try:
+            perturb(base, np.random.default_rng(0), spreads)
+        except ParameterError as exc:
+            raise ValueError(f"{check.path}: field 'robustness.groups.{g}': {exc}") from None
+        groups[g] = {k: float(v) for k, v in spreads.items()}
+    if not groups:
+        raise check.error("robustness.groups", {}, "at least one group of spreads")
+    return {
+        "draws": check.integer(rob.get("draws", 4), "robustness.draws", lo=1),
+        "schemes": check.strings(
+            rob.get("schemes", schemes), "robustness.schemes", tuple(SCHEME_BANDS)
+        ),
+        "reference": references[names.index(ref)],
+        "k_i": float(check.number(rob.get("k_i", 4.0), "robustness.k_i", lo=0.0, lo_open=True)),
+        "groups": groups,
+    }
+
+
+def perturbed_twin(twin: SRMParams, group: str, spreads: Mapping[str, float], seed: int, draw: int):
+    """Draw ``draw`` of ``group`` around ``twin`` for ``seed``: the same wherever it runs."""
+    from srm.twin.profiles import perturb
+
+    rng = np.random.default_rng([seed, zlib.crc32(group.encode()), draw])
+    return perturb(twin, rng, spreads)
 
 
 def _references(check: FileCheck, ref: dict[str, Any], j: int, rate: float) -> list[dict]:
@@ -392,10 +474,30 @@ def _references(check: FileCheck, ref: dict[str, Any], j: int, rate: float) -> l
         "sine": ("family", "frequencies", "amplitude", "periods"),
         "step": ("family", "levels", "dwell"),
         "combined": ("family", "quick", *COMBINED_KEYS),
-    }[family]
+        "chirp": ("family", "f0", "f1", "duration", "amplitude"),
+        "triangle": ("family", "frequencies", "amplitude", "periods"),
+        "random": ("family", "f_lo", "f_hi", "rms", "duration", "seeds"),
+        "blocks": ("family", "levels", "frequencies", "block", "amplitude"),
+    }[family] + ("name", "schemes", "k_i")
     for k in ref:
         if k not in allowed:
             raise check.error(f"{f}.{k}", ref[k], f"for family {family!r} one of {allowed}")
+    own = ref.get("name")
+    if own is not None:
+        check.string(own, f"{f}.name")
+    out = _family_references(check, ref, f, family, rate)
+    if own is not None:
+        if len(out) != 1:
+            raise check.error(f"{f}.name", own, "no name: this table expands into several")
+        out[0]["name"] = own
+    return out
+
+
+def _family_references(
+    check: FileCheck, ref: dict[str, Any], f: str, family: str, rate: float
+) -> list[dict]:
+    if family in ("chirp", "triangle", "random", "blocks"):
+        return _suite_references(check, ref, f, family, rate)
     if family == "sine":
         freqs = check.numbers(
             ref.get("frequencies"), f"{f}.frequencies", lo=0.0, hi=rate / 2, lo_open=True
@@ -445,6 +547,91 @@ def _references(check: FileCheck, ref: dict[str, Any], j: int, rate: float) -> l
             raise ValueError(f"{check.path}: field {f!r}: {exc}; {check.remedy}") from None
     name = "combined" + (" (quick)" if q else "") + (" (custom)" if over else "")
     return [{"family": "combined", "quick": q, **over, "name": name}]
+
+
+def _suite_references(
+    check: FileCheck, ref: dict[str, Any], f: str, family: str, rate: float
+) -> list[dict]:
+    """The evaluation suite's families (control.references generators), parameters recorded."""
+    nyq = rate / 2
+    amp = float(
+        check.number(ref.get("amplitude", 0.4), f"{f}.amplitude", lo=0.0, hi=1.5, lo_open=True)
+    )
+    if family == "chirp":
+        f0 = float(check.number(ref.get("f0"), f"{f}.f0", lo=0.0, hi=nyq, lo_open=True))
+        f1 = float(check.number(ref.get("f1"), f"{f}.f1", lo=0.0, hi=nyq, lo_open=True))
+        dur = float(
+            check.number(ref.get("duration", 60.0), f"{f}.duration", lo=MIN_REFERENCE_S, hi=3600.0)
+        )
+        return [
+            {
+                "family": "chirp",
+                "f0": f0,
+                "f1": f1,
+                "duration": dur,
+                "amplitude": amp,
+                "name": f"chirp {f0:g}-{f1:g} Hz",
+            }
+        ]
+    if family == "triangle":
+        freqs = check.numbers(
+            ref.get("frequencies"), f"{f}.frequencies", lo=0.0, hi=nyq, lo_open=True
+        )
+        if not freqs:
+            raise check.error(f"{f}.frequencies", freqs, "a non-empty list")
+        periods = check.integer(ref.get("periods", 3), f"{f}.periods", lo=1)
+        return [
+            {
+                "family": "triangle",
+                "frequency_hz": float(hz),
+                "amplitude": amp,
+                "periods": max(periods, math.ceil(MIN_REFERENCE_S * hz)),
+                "name": f"triangle {hz:g} Hz",
+            }
+            for hz in freqs
+        ]
+    if family == "random":
+        lo = float(check.number(ref.get("f_lo"), f"{f}.f_lo", lo=0.0, hi=nyq, lo_open=True))
+        hi = float(check.number(ref.get("f_hi"), f"{f}.f_hi", lo=lo, hi=nyq))
+        rms = float(check.number(ref.get("rms", 0.25), f"{f}.rms", lo=0.0, hi=1.0, lo_open=True))
+        dur = float(
+            check.number(ref.get("duration", 60.0), f"{f}.duration", lo=MIN_REFERENCE_S, hi=3600.0)
+        )
+        seeds = check.integers(ref.get("seeds", [0]), f"{f}.seeds")
+        if not seeds:
+            raise check.error(f"{f}.seeds", seeds, "a non-empty list of generator seeds")
+        out = []
+        for sd in seeds:
+            r = {
+                "family": "random",
+                "f_lo": lo,
+                "f_hi": hi,
+                "rms": rms,
+                "duration": dur,
+                "seed": int(sd),
+                "name": f"random {lo:g}-{hi:g} Hz #{sd}",
+            }
+            try:
+                make_reference(r, rate)
+            except ValueError as exc:
+                raise ValueError(f"{check.path}: field {f!r}: {exc}; {check.remedy}") from None
+            out.append(r)
+        return out
+    levels = check.numbers(ref.get("levels"), f"{f}.levels", lo=-1.5, hi=1.5)
+    freqs = check.numbers(ref.get("frequencies"), f"{f}.frequencies", lo=0.0, hi=nyq, lo_open=True)
+    if not levels or len(freqs) != len(levels):
+        raise check.error(f"{f}.frequencies", freqs, f"one frequency per level ({len(levels)})")
+    block = float(check.number(ref.get("block", 8.0), f"{f}.block", lo=1.0, hi=600.0))
+    return [
+        {
+            "family": "blocks",
+            "levels": levels,
+            "frequencies": freqs,
+            "block": block,
+            "amplitude": amp,
+            "name": "blocks",
+        }
+    ]
 
 
 def _combined_config(quick: bool, over: Mapping[str, Any], rate: float) -> Any:
@@ -563,7 +750,16 @@ def build_graph(spec: Spec) -> Graph:
             if "train" not in spec.stages and "evaluate" not in spec.stages:
                 continue
             trains: dict[tuple[Hyper, str], str] = {}
+            wanted = {
+                b
+                for sc in (
+                    *(x for r in spec.reference_runs for x in r[0]),
+                    *spec.robustness.get("schemes", ()),
+                )
+                for b in SCHEME_BANDS[sc]
+            }
             for hyper in spec.hypers:
+                datas: dict[str, str] = {}
                 for band in BANDS:
                     n_train = max(1, round(hyper.data_minutes * 60.0 / est["run_seconds"]))
                     data_in = {
@@ -574,7 +770,7 @@ def build_graph(spec: Spec) -> Graph:
                         "n_held_out": est["held_out_runs"],
                         "run_seconds": est["run_seconds"],
                     }
-                    data = g.add(
+                    data = datas[band] = g.add(
                         "data",
                         data_in,
                         (ident,),
@@ -594,11 +790,21 @@ def build_graph(spec: Spec) -> Graph:
                         (data,),
                         labels={**shared, "seed": seed, "band": band, **hyper.label()},
                     )
+                if "mixed" in wanted:
+                    # the ablation: one network of the same size on both bands' runs together
+                    trains[hyper, "mixed"] = g.add(
+                        "train",
+                        {**train_in, "band": "mixed"},
+                        tuple(datas[b] for b in BANDS),
+                        labels={**shared, "seed": seed, "band": "mixed", **hyper.label()},
+                    )
             if "evaluate" not in spec.stages:
                 continue
-            for ref in spec.references:
-                for scheme in spec.evaluate["schemes"]:
-                    for k_i in spec.evaluate["k_i"]:
+            for ref, (ref_schemes, ref_k_i) in zip(
+                spec.references, spec.reference_runs, strict=True
+            ):
+                for scheme in ref_schemes:
+                    for k_i in ref_k_i:
                         needs = SCHEME_BANDS[scheme]
                         hypers: tuple[Hyper | None, ...] = spec.hypers if needs else (None,)
                         for hp in hypers:
@@ -623,6 +829,39 @@ def build_graph(spec: Spec) -> Graph:
                                     "reference": ref["name"],
                                     "family": ref["family"],
                                     "frequency_hz": ref.get("frequency_hz"),
+                                    **(hp.label() if hp is not None else {}),
+                                },
+                            )
+            rob = spec.robustness
+            for group, spreads in (rob or {}).get("groups", {}).items():
+                for draw in range(rob["draws"]):
+                    drawn = perturbed_twin(twin, group, spreads, seed, draw)
+                    ref = rob["reference"]
+                    for scheme in rob["schemes"]:
+                        needs = SCHEME_BANDS[scheme]
+                        for hp in spec.hypers if needs else (None,):
+                            deps = (ident, *(trains[hp, b] for b in needs if hp))
+                            g.add(
+                                "evaluate",
+                                {
+                                    "params": drawn.digest(),
+                                    "scheme": scheme,
+                                    "k_i": rob["k_i"],
+                                    "seed": seed,
+                                    "reference": ref,
+                                    "measurement": EVALUATE_FORMAT,
+                                },
+                                deps,
+                                payload={"params": _ptable(drawn), "model_params": _ptable(model)},
+                                labels={
+                                    **point,
+                                    "seed": seed,
+                                    "scheme": scheme,
+                                    "k_i": rob["k_i"],
+                                    "reference": ref["name"],
+                                    "family": ref["family"],
+                                    "perturbation": group,
+                                    "draw": draw,
                                     **(hp.label() if hp is not None else {}),
                                 },
                             )
@@ -753,7 +992,11 @@ def _train(task: Task, folder: Path, out: Path) -> dict[str, Any]:
     from srm.learn.train import TrainConfig, evaluate, train_estimator
 
     i = task.inputs
-    ds = load_dataset(task_dir(out, task.deps[0]) / "data", band=i["band"])
+    bands = BANDS if i["band"] == "mixed" else (i["band"],)
+    sets = [
+        load_dataset(task_dir(out, dep) / "data", band=band)
+        for dep, band in zip(task.deps, bands, strict=True)
+    ]
     config = EstimatorConfig(hidden_size=i["hidden_units"])
     train_cfg = TrainConfig(
         epochs=i["epochs"],
@@ -765,24 +1008,34 @@ def _train(task: Task, folder: Path, out: Path) -> dict[str, Any]:
         device="cpu",
         threads=1,
     )
-    runs = list(ds.train_runs)
-    norm = Normalisation.from_dict(ds.normalisation)
+    feats_train = np.concatenate([d.features(config.features, d.train_runs) for d in sets])
+    target = np.concatenate([d.z_star[list(d.train_runs)] for d in sets])
+    if len(sets) == 1:
+        norm = Normalisation.from_dict(sets[0].normalisation)
+    else:  # z-scores over both bands' training runs, as Dataset does over one band's
+        flat = feats_train.reshape(-1, len(config.features))
+        std = flat.std(axis=0)
+        norm = Normalisation(
+            config.features, tuple(flat.mean(axis=0)), tuple(np.where(std > 0, std, 1.0))
+        )
     res = train_estimator(
-        ds.features(config.features, ds.train_runs),
-        ds.z_star[runs],
+        feats_train,
+        target,
         normalisation=norm,
         config=config,
         train=train_cfg,
         progress=False,
     )
-    held = list(ds.held_out)
-    feats = ds.features(config.features, ds.held_out)
+    feats = np.concatenate([d.features(config.features, d.held_out) for d in sets])
+    z_true = np.concatenate([d.z_true[list(d.held_out)] for d in sets])
+    z_rel = np.concatenate([d.z_true_rel[list(d.held_out)] for d in sets])
+    ds = sets[0]
     losses = res.losses
     tail = max(1, len(losses) // 100)
     metrics = {
         "final_loss": float(np.mean(losses[-tail:])),
-        "nrmse_vs_z_true": evaluate(res.model, feats, ds.z_true[held], warmup=i["warmup"]),
-        "nrmse_vs_z_true_rel": evaluate(res.model, feats, ds.z_true_rel[held], warmup=i["warmup"]),
+        "nrmse_vs_z_true": evaluate(res.model, feats, z_true, warmup=i["warmup"]),
+        "nrmse_vs_z_true_rel": evaluate(res.model, feats, z_rel, warmup=i["warmup"]),
         "weights_sha256": _weights_digest(res.model),
     }
     save_checkpoint(
@@ -798,15 +1051,58 @@ def _train(task: Task, folder: Path, out: Path) -> dict[str, Any]:
 
 def make_reference(ref: Mapping[str, Any], rate: float) -> Any:
     """The closed-loop reference of one spec reference (``_references``)."""
-    from srm.control.references import combined_reference, sine_reference, step_reference
+    from srm.control.references import (
+        DEFAULT_BLEND,
+        blocks_reference,
+        chirp_reference,
+        combined_reference,
+        random_reference,
+        sine_reference,
+        step_reference,
+        triangle_reference,
+    )
     from srm.experiments.track import TrackConfig
 
     if ref["family"] == "sine":
         hz = ref["frequency_hz"]
         n = round(ref["periods"] / hz * rate)
-        return sine_reference(ref["amplitude"], hz, duration=n / rate, rate=rate, fade_in=0.5 / hz)
+        return sine_reference(
+            ref["amplitude"], hz, duration=n / rate, rate=rate, fade_in=DEFAULT_BLEND
+        )
     if ref["family"] == "step":
         return step_reference(ref["levels"], dwell=ref["dwell"], rate=rate)
+    # Every reference is faded in over the steps' blend only: the score is against the command.
+    if ref["family"] == "chirp":
+        return chirp_reference(
+            ref["amplitude"],
+            ref["f0"],
+            ref["f1"],
+            duration=ref["duration"],
+            rate=rate,
+            fade_in=DEFAULT_BLEND,
+        )
+    if ref["family"] == "triangle":
+        hz = ref["frequency_hz"]
+        n = round(ref["periods"] / hz * rate)
+        return triangle_reference(ref["amplitude"], hz, duration=n / rate, rate=rate)
+    if ref["family"] == "random":
+        return random_reference(
+            ref["rms"],
+            ref["f_lo"],
+            ref["f_hi"],
+            duration=ref["duration"],
+            rate=rate,
+            seed=ref["seed"],
+            fade_in=DEFAULT_BLEND,
+        )
+    if ref["family"] == "blocks":
+        return blocks_reference(
+            ref["levels"],
+            ref["frequencies"],
+            block=ref["block"],
+            amplitude=ref["amplitude"],
+            rate=rate,
+        )
     over = {k: ref[k] for k in COMBINED_KEYS if k in ref}
     if not over:
         return TrackConfig(control_rate=rate, quick=ref["quick"], seed=0).reference()
@@ -826,14 +1122,14 @@ def _evaluate(task: Task, folder: Path, out: Path) -> dict[str, Any]:
     i = task.inputs
     twin = from_dict(task.payload["params"])
     model = from_dict(task.payload["model_params"])
-    plant, _ = files.load_identification(task_dir(out, task.deps[0]), model)
+    plant, centre = files.load_identification(task_dir(out, task.deps[0]), model)
     estimators: dict[str, Estimator] = {}
     for band, dep in zip(SCHEME_BANDS[i["scheme"]], task.deps[1:], strict=True):
         ckpt = load_checkpoint(task_dir(out, dep) / "estimator.pt")
         estimators[band] = LearnedEstimator(StreamingEstimator(ckpt.model), name=band)
     reference = make_reference(i["reference"], twin.sensor.rate)
     result, _ = run_scheme(
-        twin, plant, i["scheme"], i["k_i"], reference, estimators, seed=i["seed"]
+        twin, plant, i["scheme"], i["k_i"], reference, estimators, seed=i["seed"], centre=centre
     )
     metrics: dict[str, Any] = {
         "diverged": bool(result.diverged),
@@ -841,7 +1137,7 @@ def _evaluate(task: Task, folder: Path, out: Path) -> dict[str, Any]:
         "saturated_fraction": float(result.saturated_fraction),
     }
     # "rmse", "rmse_true_x1", "rmse_smoothed_reference", then each with "_SEGMENT"
-    for seg in (None, *(s.name for s in reference.segments)):
+    for seg in (None, *dict.fromkeys(s.name for s in reference.segments)):
         for name, value in result.scores(seg).items():
             col = name if seg is None else f"{name}_{seg}"
             metrics[col] = None if result.diverged else _finite(value)

@@ -18,16 +18,16 @@ from pathlib import Path
 from typing import Any, cast
 
 import numpy as np
-from srm.control.baseline import BaselineGains
-from srm.control.controller import make_controller
-from srm.control.estimators import Estimator
+from srm.control.baseline import BaselineController, BaselineGains
+from srm.control.controller import TrackingController, make_controller
+from srm.control.estimators import Estimator, OracleEstimator
 from srm.control.loop import ClosedLoopResult, run_closed_loop
 from srm.control.plants import TwinPlant
 from srm.control.references import CombinedConfig, Reference, combined_reference
 from srm.experiments import files
 from srm.experiments.cli import add_common, load_common_params
 from srm.experiments.progress import header, snapshot, stage, summary
-from srm.learn.targets import nrmse
+from srm.learn.targets import BranchCentre, nrmse
 from srm.sysid.plant import PlantModel
 from srm.twin.atomic import atomic_write_json, atomic_write_text
 from srm.twin.params import SRMParams
@@ -80,6 +80,16 @@ class TrackConfig:
         return combined_reference(cfg, rate=self.control_rate)
 
 
+# Beyond the paper's four schemes (control.controller.SCHEMES): the evaluation's variants and
+# ablations. The oracle reads the twin's truth: it scores a ceiling and is never a lab's scheme.
+VARIANTS: dict[str, str] = {
+    "multi_modal_causal": "multi-modal with the causal STFT classifier (paper footnote 1)",
+    "baseline_lyapunov": "the baseline with Theorem 1's s = B^T P e (Q = I), not e2 + 100 e1",
+    "mixed": "one LSTM of the same size trained on both bands' data together",
+    "oracle": "hat z = the recoverable part of the true hysteresis, z_true - z_c(true x1)",
+}
+
+
 def run_scheme(
     params: SRMParams,
     plant_model: PlantModel,
@@ -90,19 +100,49 @@ def run_scheme(
     *,
     seed: int,
     plant_cls: type[TwinPlant] = TwinPlant,
+    centre: BranchCentre | None = None,
 ) -> tuple[ClosedLoopResult, TwinPlant]:
-    """One closed-loop run on a fresh twin; returns the result and the plant (for recordings)."""
+    """One closed-loop run on a fresh twin; returns the result and the plant (for recordings).
+
+    ``scheme``: one of control.controller.SCHEMES or of VARIANTS ("oracle" needs ``centre``, the
+    identification's BranchCentre; "mixed" an estimator of that name)."""
     twin = Twin(params, seed=seed)
     plant = plant_cls(twin)
-    controller = make_controller(
-        scheme,
-        plant_model,
-        gains=BaselineGains(k_I=k_i),
-        rate=reference.rate,
-        estimators=estimators,
-        reference=reference,
-    )
+    gains = BaselineGains(k_I=k_i, sliding="lyapunov" if scheme == "baseline_lyapunov" else "paper")
+    controller: TrackingController
+    if scheme in ("mixed", "oracle"):
+        law = BaselineController(plant_model, gains, rate=reference.rate)
+        if scheme == "mixed":
+            if "mixed" not in estimators:
+                raise ValueError(
+                    f"scheme 'mixed' needs an estimator 'mixed'; given {sorted(estimators)}"
+                )
+            est: Estimator = estimators["mixed"]
+        else:
+            if centre is None:
+                raise ValueError("scheme 'oracle' needs the identification's branch centre")
+            est = OracleEstimator(lambda: _recoverable(plant, centre))
+        controller = TrackingController(law, est, name=scheme)
+    else:
+        controller = make_controller(
+            {"multi_modal_causal": "multi_modal", "baseline_lyapunov": "baseline"}.get(
+                scheme, scheme
+            ),
+            plant_model,
+            gains=gains,
+            rate=reference.rate,
+            estimators=estimators,
+            reference=reference,
+            causal=scheme == "multi_modal_causal",
+        )
+        controller.name = scheme
     return run_closed_loop(plant, controller, reference), plant
+
+
+def _recoverable(plant: TwinPlant, centre: BranchCentre) -> float:
+    """z_true - z_c(true x1) now (N m): what eq. 5's target approximates (the oracle's hat z)."""
+    x1, z = plant.truth()
+    return float(z - float(np.asarray(centre(np.asarray([x1])))[0]))
 
 
 SECONDARY = ("rmse_true_x1", "rmse_smoothed_reference")  # ClosedLoopResult.scores, after "rmse"
@@ -131,13 +171,69 @@ REPRODUCED, NOT_REPRODUCED, FAILED = "reproduced", "not reproduced", "failed"
 Cell = tuple[str, str, str]  # (table, scheme, segment)
 
 
+# The paper's findings, each a conjunction of comparisons "a < factor x b" between cells
+# (table, scheme, segment) of Tables II-III: one definition for one seed (``findings``) and for a
+# paired test over seeds (srm.experiments.evaluate).
+Comparison = tuple[Cell, Cell, float]
+FINDINGS: tuple[tuple[str, tuple[Comparison, ...]], ...] = (
+    (
+        "multi-modal (k_I = 4) cuts the sine RMSE below the baseline's, at k_I = 4",
+        ((("ki_4", "multi_modal", "sine"), ("ki_4", "baseline", "sine"), 1.0),),
+    ),
+    (
+        "multi-modal (k_I = 4) cuts the sine RMSE below the baseline's, at k_I = 10",
+        ((("ki_4", "multi_modal", "sine"), ("ki_10", "baseline", "sine"), 1.0),),
+    ),
+    (
+        f"multi-modal keeps the step RMSE within {STEP_CLOSE:.0%} of the baseline's (k_I = 4)",
+        ((("ki_4", "multi_modal", "step"), ("ki_4", "baseline", "step"), 1.0 + STEP_CLOSE),),
+    ),
+    (
+        "the high-omega scheme degrades step tracking against the baseline (k_I = 4 and 10)",
+        (
+            (("ki_4", "baseline", "step"), ("ki_4", "high_omega", "step"), 1.0),
+            (("ki_10", "baseline", "step"), ("ki_10", "high_omega", "step"), 1.0),
+        ),
+    ),
+    (
+        "the low-omega scheme beats the baseline on both segments (k_I = 4)",
+        (
+            (("ki_4", "low_omega", "step"), ("ki_4", "baseline", "step"), 1.0),
+            (("ki_4", "low_omega", "sine"), ("ki_4", "baseline", "sine"), 1.0),
+        ),
+    ),
+    (
+        "the waterbed: raising k_I from 4 to 10 helps the baseline's sines and hurts its steps",
+        (
+            (("ki_10", "baseline", "sine"), ("ki_4", "baseline", "sine"), 1.0),
+            (("ki_4", "baseline", "step"), ("ki_10", "baseline", "step"), 1.0),
+        ),
+    ),
+    (
+        "the high-omega scheme degrades sines at k_I = 10 (against itself at 4 and the baseline)",
+        (
+            (("ki_4", "high_omega", "sine"), ("ki_10", "high_omega", "sine"), 1.0),
+            (("ki_10", "baseline", "sine"), ("ki_10", "high_omega", "sine"), 1.0),
+        ),
+    ),
+)
+
+
+def finding_cells(comparisons: tuple[Comparison, ...]) -> tuple[Cell, ...]:
+    """The cells a finding compares, each once, in order."""
+    out: list[Cell] = []
+    for a, b, _ in comparisons:
+        out += [c for c in (a, b) if c not in out]
+    return tuple(out)
+
+
 def _finding(
     text: str,
-    cells: tuple[Cell, ...],
-    holds: Any,
+    comparisons: tuple[Comparison, ...],
     tables: dict[str, dict[str, dict[str, float]]],
     runs: dict[str, dict[str, dict[str, Any]]] | None,
 ) -> dict[str, Any]:
+    cells = finding_cells(comparisons)
     why = []
     for key, scheme, seg in cells:
         label = f"{key}/{scheme}"
@@ -156,7 +252,8 @@ def _finding(
     if why:
         out |= {"reproduced": False, "status": FAILED, "why": "; ".join(why)}
     else:
-        ok = bool(holds(*(tables[k][s][g] for k, s, g in cells)))
+        value = lambda c: tables[c[0]][c[1]][c[2]]  # noqa: E731
+        ok = all(value(a) < factor * value(b) for a, b, factor in comparisons)
         out |= {"reproduced": ok, "status": REPRODUCED if ok else NOT_REPRODUCED}
     out["depends_on"] = [f"{k}/{s}/{g}" for k, s, g in cells]
     return out
@@ -166,41 +263,11 @@ def findings(
     tables: dict[str, dict[str, dict[str, float]]],
     runs: dict[str, dict[str, dict[str, Any]]] | None = None,
 ) -> list[dict[str, Any]]:
-    """The paper's findings, each with whether the twin reproduces it: ``status`` "reproduced",
-    "not reproduced", or "failed" (with ``why``) where a number it compares is not finite or its
-    run diverged (``runs``: ``run_status`` per table and scheme); ``reproduced`` is True only for
-    "reproduced"."""
-    mm4 = ("ki_4", "multi_modal")
-    b4, b10 = ("ki_4", "baseline"), ("ki_10", "baseline")
-    h4, h10, l4 = ("ki_4", "high_omega"), ("ki_10", "high_omega"), ("ki_4", "low_omega")
-    specs = [
-        (
-            "multi-modal (k_I = 4) cuts the sine RMSE below the baseline's, at k_I = 4",
-            ((*mm4, "sine"), (*b4, "sine")),
-            lambda mm, base: mm < base,
-        ),
-        (
-            "multi-modal (k_I = 4) cuts the sine RMSE below the baseline's, at k_I = 10",
-            ((*mm4, "sine"), (*b10, "sine")),
-            lambda mm, base: mm < base,
-        ),
-        (
-            f"multi-modal keeps the step RMSE within {STEP_CLOSE:.0%} of the baseline's (k_I = 4)",
-            ((*mm4, "step"), (*b4, "step")),
-            lambda mm, base: mm <= (1 + STEP_CLOSE) * base,
-        ),
-        (
-            "the high-omega scheme degrades step tracking against the baseline (k_I = 4 and 10)",
-            ((*h4, "step"), (*b4, "step"), (*h10, "step"), (*b10, "step")),
-            lambda h4_, b4_, h10_, b10_: h4_ > b4_ and h10_ > b10_,
-        ),
-        (
-            "the low-omega scheme beats the baseline on both segments (k_I = 4)",
-            ((*l4, "step"), (*b4, "step"), (*l4, "sine"), (*b4, "sine")),
-            lambda ls, bs, lsi, bsi: ls < bs and lsi < bsi,
-        ),
-    ]
-    return [_finding(text, cells, holds, tables, runs) for text, cells, holds in specs]
+    """The paper's findings (FINDINGS), each with whether the twin reproduces it: ``status``
+    "reproduced", "not reproduced", or "failed" (with ``why``) where a number it compares is not
+    finite or its run diverged (``runs``: ``run_status`` per table and scheme); ``reproduced`` is
+    True only for "reproduced"."""
+    return [_finding(text, comps, tables, runs) for text, comps in FINDINGS]
 
 
 def reduction(new: float, base: float) -> float:

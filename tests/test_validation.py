@@ -158,8 +158,11 @@ def _results(tables: dict, runs: dict) -> dict:
 
 def test_the_default_findings_keep_their_verdicts():
     out = findings(DEFAULT_TABLES, _runs())
-    assert [f["reproduced"] for f in out] == [True, True, True, False, True]
-    assert [f["status"] for f in out] == [REPRODUCED] * 3 + [NOT_REPRODUCED, REPRODUCED]
+    # the last two: the waterbed's steps and high-omega's sines at k_I = 10 go the other way here
+    assert [f["reproduced"] for f in out] == [True, True, True, False, True, False, False]
+    assert [f["status"] for f in out] == [REPRODUCED] * 3 + [NOT_REPRODUCED, REPRODUCED] + [
+        NOT_REPRODUCED
+    ] * 2
     assert findings(DEFAULT_TABLES) == out  # runs only add failures
 
 
@@ -171,7 +174,7 @@ def test_a_diverged_run_makes_its_findings_failed():
     for f in out[:3]:
         assert f["status"] == FAILED and f["reproduced"] is False
         assert "ki_4/multi_modal diverged at t = 1.24 s" in f["why"]
-    assert [f["status"] for f in out[3:]] == [NOT_REPRODUCED, REPRODUCED]
+    assert [f["status"] for f in out[3:]] == [NOT_REPRODUCED, REPRODUCED] + [NOT_REPRODUCED] * 2
     md = results_markdown(_results(tables, _runs({"ki_4/multi_modal"})))
     assert "keeps the step RMSE within 10% of the baseline's (k_I = 4): FAILED" in md
     assert "ki_4/multi_modal: DIVERGED at t = 1.24 s, stopped after 32 samples" in md
