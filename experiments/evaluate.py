@@ -163,7 +163,8 @@ def _family_mean(cells: Cells, refs: Sequence[str], scheme: str, k_i: float) -> 
     out: list[float | None] = []
     for j in range(len(cells.seeds)):
         vs = [p[j] for p in per_ref]
-        out.append(None if any(v is None for v in vs) else float(np.mean(vs)))
+        got = [v for v in vs if v is not None]
+        out.append(float(np.mean(got)) if len(got) == len(vs) else None)
     return out
 
 
