@@ -1,6 +1,7 @@
 # The two commands of the README's Quickstart, each from a fresh clone:
 #   make reproduce   set up .venv, then the main job: srm reproduce --out runs/default
-#   make test        set up .venv, then the test command: ruff check, ruff format --check, pytest -q
+#   make test        set up .venv, then the test command: ruff check, ruff format --check,
+#                    pytest -q -n 2 --dist loadfile
 # Set-up is idempotent: stamp files inside .venv record what is installed, so a second call
 # reuses the environment and reinstalls only when pyproject.toml, setup.py or the native plugin's
 # sources changed.
@@ -20,7 +21,9 @@ TORCH_INDEX := $(if $(shell command -v nvidia-smi 2>/dev/null),,https://download
 endif
 OUT ?= runs/default
 REPRODUCE_ARGS ?=
-PYTEST_ARGS ?= -q
+# Two test workers (pytest-xdist), each test file on one of them so its module fixtures run once:
+# the suite's heaviest runs use two processes of their own, so more workers than cores buy little.
+PYTEST_ARGS ?= -q -n 2 --dist loadfile
 
 # The recipes run inside the venv, as after `source .venv/bin/activate`.
 SYSTEM_PYTHON := $(PYTHON)

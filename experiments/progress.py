@@ -68,6 +68,38 @@ def written(
     return new, kept
 
 
+GROUP_LIMIT = 12  # more files than this under one folder of DIR are listed as a count
+
+
+def grouped(paths: Iterable[Path], out_dir: Path, *, relative: bool = False) -> list[str]:
+    """One line per path, but one "FOLDER/ (N files)" line for a folder of DIR that holds more
+    than GROUP_LIMIT of them (a sweep's tasks/ holds thousands)."""
+    paths = list(paths)
+    top: dict[str, list[Path]] = {}
+    for p in paths:
+        try:
+            parts = p.relative_to(out_dir).parts
+        except ValueError:
+            parts = ()
+        if len(parts) > 1:
+            top.setdefault(parts[0], []).append(p)
+    big = {name for name, ps in top.items() if len(ps) > GROUP_LIMIT}
+    out, shown = [], set()
+    for p in paths:
+        try:
+            parts = p.relative_to(out_dir).parts
+        except ValueError:
+            parts = ()
+        if len(parts) > 1 and parts[0] in big:
+            if parts[0] not in shown:
+                shown.add(parts[0])
+                folder = Path(parts[0]) if relative else out_dir / parts[0]
+                out.append(f"{folder}/ ({len(top[parts[0]])} files)")
+            continue
+        out.append(str(p.relative_to(out_dir)) if relative and parts else str(p))
+    return out
+
+
 def summary(
     job: str,
     out_dir: str | Path,
@@ -84,10 +116,10 @@ def summary(
     new += [Path(p) for p in extra_files if Path(p) not in new]
     print(f"== srm {job}: done in {_elapsed(elapsed)} ==", flush=True)
     print(f"wrote {len(new)} file(s):")
-    for path in new:
-        print(f"  {path}")
+    for line in grouped(new, out_dir):
+        print(f"  {line}")
     if kept:
-        rel = ", ".join(str(p.relative_to(out_dir)) for p in kept)
+        rel = ", ".join(grouped(kept, out_dir, relative=True))
         print(f"kept from an earlier run in {out_dir}: {rel}")
     lines = list(headlines)
     if lines:

@@ -78,7 +78,10 @@ def test_make_test_sets_up_then_runs_the_test_command():
         next(i for i, s in enumerate(lines) if "pip install" in s and "torch==" in s),
         next(i for i, s in enumerate(lines) if 'pip install -e ".[dev]"' in s),
     ]
-    run = [lines.index(s) for s in ("ruff check .", "ruff format --check .", "pytest -q")]
+    run = [
+        lines.index(s)
+        for s in ("ruff check .", "ruff format --check .", "pytest -q -n 2 --dist loadfile")
+    ]
     assert setup == sorted(setup) and max(setup) < min(run) and run == sorted(run), lines
     assert any("pip install" in s and " control" in s for s in lines), "python-control missing"
     assert not any("--index-url" in s for s in lines), "TORCH_INDEX= must not name an index"

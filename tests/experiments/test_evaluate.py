@@ -111,6 +111,8 @@ def test_the_quick_evaluation_runs_end_to_end(tmp_path, capsys):
     args = ["evaluate", "--quick", "--seeds", "2", "--out", str(out), "--no-progress"]
     rc = main([*args, "--workers", "2"])
     assert rc == 0
+    printed = capsys.readouterr().out
+    assert f"{out / 'tasks'}/ (" in printed and "result.json" not in printed  # counted, not listed
     ev = json.loads((out / evaluate.EVALUATION_JSON).read_text())
     assert ev["format"] == evaluate.FORMAT and ev["seeds"] == [0, 1]
     assert set(ev["tables"]) == {"ki_4", "ki_10"}
