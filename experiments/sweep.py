@@ -808,64 +808,69 @@ def build_graph(spec: Spec) -> Graph:
                         needs = SCHEME_BANDS[scheme]
                         hypers: tuple[Hyper | None, ...] = spec.hypers if needs else (None,)
                         for hp in hypers:
-                            deps = (ident, *(trains[hp, b] for b in needs if hp))
-                            g.add(
-                                "evaluate",
-                                {
-                                    "params": twin.digest(),
-                                    "scheme": scheme,
-                                    "k_i": k_i,
-                                    "seed": seed,
-                                    "reference": ref,
-                                    "measurement": EVALUATE_FORMAT,
-                                },
-                                deps,
-                                payload={"params": _ptable(twin), "model_params": _ptable(model)},
-                                labels={
-                                    **point,
-                                    "seed": seed,
-                                    "scheme": scheme,
-                                    "k_i": k_i,
-                                    "reference": ref["name"],
-                                    "family": ref["family"],
-                                    "frequency_hz": ref.get("frequency_hz"),
-                                    **(hp.label() if hp is not None else {}),
-                                },
+                            _add_evaluate(
+                                g, twin, model, ref, scheme, k_i, seed, hp, ident, trains, point
                             )
             rob = spec.robustness
             for group, spreads in (rob or {}).get("groups", {}).items():
                 for draw in range(rob["draws"]):
                     drawn = perturbed_twin(twin, group, spreads, seed, draw)
-                    ref = rob["reference"]
                     for scheme in rob["schemes"]:
-                        needs = SCHEME_BANDS[scheme]
-                        for hp in spec.hypers if needs else (None,):
-                            deps = (ident, *(trains[hp, b] for b in needs if hp))
-                            g.add(
-                                "evaluate",
-                                {
-                                    "params": drawn.digest(),
-                                    "scheme": scheme,
-                                    "k_i": rob["k_i"],
-                                    "seed": seed,
-                                    "reference": ref,
-                                    "measurement": EVALUATE_FORMAT,
-                                },
-                                deps,
-                                payload={"params": _ptable(drawn), "model_params": _ptable(model)},
-                                labels={
-                                    **point,
-                                    "seed": seed,
-                                    "scheme": scheme,
-                                    "k_i": rob["k_i"],
-                                    "reference": ref["name"],
-                                    "family": ref["family"],
-                                    "perturbation": group,
-                                    "draw": draw,
-                                    **(hp.label() if hp is not None else {}),
-                                },
+                        for hp in spec.hypers if SCHEME_BANDS[scheme] else (None,):
+                            _add_evaluate(
+                                g,
+                                drawn,
+                                model,
+                                rob["reference"],
+                                scheme,
+                                rob["k_i"],
+                                seed,
+                                hp,
+                                ident,
+                                trains,
+                                {**point, "perturbation": group, "draw": draw},
                             )
     return g
+
+
+def _add_evaluate(
+    g: Graph,
+    twin: SRMParams,
+    model: SRMParams,
+    ref: dict[str, Any],
+    scheme: str,
+    k_i: float,
+    seed: int,
+    hp: Hyper | None,
+    ident: str,
+    trains: Mapping[tuple[Hyper, str], str],
+    labels: Mapping[str, Any],
+) -> str:
+    """One closed loop of ``scheme`` on ``twin`` with the estimators trained on ``model``."""
+    deps = (ident, *(trains[hp, b] for b in SCHEME_BANDS[scheme] if hp))
+    return g.add(
+        "evaluate",
+        {
+            "params": twin.digest(),
+            "scheme": scheme,
+            "k_i": k_i,
+            "seed": seed,
+            "reference": ref,
+            "measurement": EVALUATE_FORMAT,
+        },
+        deps,
+        payload={"params": _ptable(twin), "model_params": _ptable(model)},
+        labels={
+            **labels,
+            "seed": seed,
+            "scheme": scheme,
+            "k_i": k_i,
+            "reference": ref["name"],
+            "family": ref["family"],
+            "frequency_hz": ref.get("frequency_hz"),
+            **(hp.label() if hp is not None else {}),
+        },
+    )
 
 
 def hyper_data(hyper: Hyper) -> dict[str, Any]:
