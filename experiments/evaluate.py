@@ -2,7 +2,7 @@
 
 K seeds, each the whole pipeline with its own draws (identification, excitation data, network
 initialisation, sensor noise); every cell a mean with a 95% interval; every paper finding a paired
-test across seeds (srm.experiments.statistics); a reference suite beyond the paper's trajectory;
+test across seeds (srm.experiments.intervals); a reference suite beyond the paper's trajectory;
 the causal classifier beside the offline one; the ablations (one LSTM on both bands' data, the
 high-omega estimator alone, an oracle ceiling, no estimator) and Theorem 1's own law.
 
@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from srm.experiments import statistics as st
+from srm.experiments import intervals as st
 from srm.experiments import sweep
 from srm.experiments.cli import add_profile
 from srm.experiments.progress import snapshot, stage, summary

@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from srm.experiments import evaluate, statistics
+from srm.experiments import evaluate, intervals
 from srm.experiments.cli import main
 from srm.experiments.track import FINDINGS
 
@@ -55,7 +55,7 @@ def _paper_like(scheme, k_i, seg, seed):
 def test_paper_like_numbers_reproduce_every_finding():
     spec = evaluate.evaluation_spec(4, quick=True)
     ev = evaluate.summarise(spec, _rows(spec, _paper_like))
-    assert [f["status"] for f in ev["findings"]] == [statistics.REPRODUCED] * len(FINDINGS)
+    assert [f["status"] for f in ev["findings"]] == [intervals.REPRODUCED] * len(FINDINGS)
     assert ev["tables"]["ki_4"]["multi_modal"]["sine"]["rmse"]["finite"]
 
 
@@ -79,7 +79,7 @@ def test_a_value_not_measured_is_never_reproduced(bad):
     ev = evaluate.summarise(spec, rows)
     for f in ev["findings"]:
         uses_mm = any("multi_modal" in d for d in f["depends_on"])
-        assert f["status"] == (statistics.FAILED if uses_mm else statistics.REPRODUCED)
+        assert f["status"] == (intervals.FAILED if uses_mm else intervals.REPRODUCED)
         assert f["reproduced"] is (not uses_mm)
     md = evaluate.evaluation_markdown(ev)
     assert "**failed**" in md and "nan" not in md and "inf" not in md
@@ -117,7 +117,7 @@ def test_the_quick_evaluation_runs_end_to_end(tmp_path, capsys):
     assert ev["format"] == evaluate.FORMAT and ev["seeds"] == [0, 1]
     assert set(ev["tables"]) == {"ki_4", "ki_10"}
     assert set(ev["tables"]["ki_4"]) >= {*evaluate.ABLATIONS, "low_omega"}
-    allowed = {statistics.REPRODUCED, statistics.CONTRADICTED, statistics.NOT_RESOLVED}
+    allowed = {intervals.REPRODUCED, intervals.CONTRADICTED, intervals.NOT_RESOLVED}
     assert len(ev["findings"]) == len(FINDINGS)
     assert all(f["status"] in allowed for f in ev["findings"])  # everything ran and is finite
     assert set(ev["families"]) == {"sine", "random"}

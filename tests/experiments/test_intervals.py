@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from srm.experiments import statistics as st
+from srm.experiments import intervals as st
 
 
 def test_the_t_quantile_is_students():
