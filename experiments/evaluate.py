@@ -45,6 +45,7 @@ ABLATIONS = (
     "multi_modal",
     "multi_modal_causal",
     "oracle",
+    "oracle_element",
     "baseline_lyapunov",
 )
 DEFAULT_SEEDS = 5
@@ -400,10 +401,16 @@ def _iv(d: dict[str, Any] | None, fmt: str = ".4f") -> str:
     return "failed" if d.get("n", 0) >= 2 else "n < 2"
 
 
-def _diff(c: dict[str, Any] | None) -> str:
+# A comparison that is not a paper finding ("a < b" against the multi-modal scheme) says which
+# side is lower, not whether the paper is reproduced.
+SIDE = {st.REPRODUCED: "lower", st.CONTRADICTED: "higher", st.NOT_RESOLVED: "not resolved"}
+
+
+def _diff(c: dict[str, Any] | None, *, finding: bool = True) -> str:
     if c is None:
         return "-"
-    return f"{_iv(c['difference'], '+.4f')} ({c['status']})"
+    word = c["status"] if finding else SIDE.get(c["status"], c["status"])
+    return f"{_iv(c['difference'], '+.4f')} ({word})"
 
 
 def lead(ev: dict[str, Any]) -> str:
@@ -430,7 +437,7 @@ def lead(ev: dict[str, Any]) -> str:
         means = {
             s: e["rmse"]["mean"]
             for s, e in fam["schemes"].items()
-            if e["rmse"]["mean"] is not None and s != "oracle"
+            if e["rmse"]["mean"] is not None and not s.startswith("oracle")
         }
         if means:
             wins.append(f"{family}: {min(means, key=means.__getitem__)}")
@@ -538,7 +545,8 @@ def evaluation_markdown(ev: dict[str, Any]) -> str:
         for s, a in ev["ablations"].items():
             seg = a["segments"]["all"]
             lines.append(
-                f"| {s} | {a['what']} | {_iv(seg['rmse'])} | {_diff(seg['minus_multi_modal'])} |"
+                f"| {s} | {a['what']} | {_iv(seg['rmse'])} | "
+                f"{_diff(seg['minus_multi_modal'], finding=False)} |"
             )
         lines.append("")
     cl = ev.get("classifier")
@@ -653,6 +661,9 @@ def evaluation_figures(ev: dict[str, Any], out: Path) -> list[Path]:
             )
         ax.axhline(ev["frequency"]["bound"], color="k", lw=0.8, ls="--", label="bound")
         ax.set_xscale("log")
+        ticks = sorted({p["frequency_hz"] for e in fr.values() for p in e["points"]})
+        ax.set_xticks(ticks, [f"{f:g}" for f in ticks], fontsize=7)
+        ax.xaxis.set_minor_formatter(plt.NullFormatter())
         ax.set_xlabel("sine frequency (Hz)")
         ax.set_ylabel("RMSE (rad), mean and 95% interval")
         ax.legend(fontsize=7)

@@ -87,6 +87,7 @@ SCHEME_BANDS = {
     "baseline_lyapunov": (),
     "mixed": ("mixed",),  # one LSTM trained on both bands' data (a train task over both)
     "oracle": (),
+    "oracle_element": (),
 }
 REPORTS = ("table", "tradeoff", "conditions")
 FAMILIES = ("sine", "step", "combined", "chirp", "triangle", "random", "blocks")

@@ -81,12 +81,15 @@ class TrackConfig:
 
 
 # Beyond the paper's four schemes (control.controller.SCHEMES): the evaluation's variants and
-# ablations. The oracle reads the twin's truth: it scores a ceiling and is never a lab's scheme.
+# ablations. The oracles read the twin's truth: they are references, never a lab's scheme.
 VARIANTS: dict[str, str] = {
     "multi_modal_causal": "multi-modal with the causal STFT classifier (paper footnote 1)",
     "baseline_lyapunov": "the baseline with Theorem 1's s = B^T P e (Q = I), not e2 + 100 e1",
     "mixed": "one LSTM of the same size trained on both bands' data together",
-    "oracle": "hat z = the recoverable part of the true hysteresis, z_true - z_c(true x1)",
+    "oracle": "hat z = the quasi-static residual of the model on the true state, "
+    "tau_true - hat R(x1) - hat D x2, read now (no delay)",
+    "oracle_element": "hat z = the true hysteretic element's recoverable moment, "
+    "z_true - z_c(true x1) (hysteresis only: no creep, no gain or model error)",
 }
 
 
@@ -104,13 +107,13 @@ def run_scheme(
 ) -> tuple[ClosedLoopResult, TwinPlant]:
     """One closed-loop run on a fresh twin; returns the result and the plant (for recordings).
 
-    ``scheme``: one of control.controller.SCHEMES or of VARIANTS ("oracle" needs ``centre``, the
-    identification's BranchCentre; "mixed" an estimator of that name)."""
+    ``scheme``: one of control.controller.SCHEMES or of VARIANTS ("oracle_element" needs
+    ``centre``, the identification's BranchCentre; "mixed" an estimator of that name)."""
     twin = Twin(params, seed=seed)
     plant = plant_cls(twin)
     gains = BaselineGains(k_I=k_i, sliding="lyapunov" if scheme == "baseline_lyapunov" else "paper")
     controller: TrackingController
-    if scheme in ("mixed", "oracle"):
+    if scheme in ("mixed", "oracle", "oracle_element"):
         law = BaselineController(plant_model, gains, rate=reference.rate)
         if scheme == "mixed":
             if "mixed" not in estimators:
@@ -118,9 +121,11 @@ def run_scheme(
                     f"scheme 'mixed' needs an estimator 'mixed'; given {sorted(estimators)}"
                 )
             est: Estimator = estimators["mixed"]
+        elif scheme == "oracle":
+            est = OracleEstimator(lambda: _residual(plant, plant_model))
         else:
             if centre is None:
-                raise ValueError("scheme 'oracle' needs the identification's branch centre")
+                raise ValueError("scheme 'oracle_element' needs the identification's centre")
             est = OracleEstimator(lambda: _recoverable(plant, centre))
         controller = TrackingController(law, est, name=scheme)
     else:
@@ -137,6 +142,14 @@ def run_scheme(
         )
         controller.name = scheme
     return run_closed_loop(plant, controller, reference), plant
+
+
+def _residual(plant: TwinPlant, model: PlantModel) -> float:
+    """tau_true - hat R(x1) - hat D x2 on the twin's true state now (N m): the moment the law's
+    model leaves unexplained at quasi-static speed, which eq. 5's target z* approximates from
+    measurements (hysteresis, creep, the gain's ballooning and hat R's error together)."""
+    tr = plant.twin.truth()  # type: ignore[attr-defined]
+    return float(tr.tau - float(np.asarray(model.R(tr.x1))) - model.D * tr.x2)
 
 
 def _recoverable(plant: TwinPlant, centre: BranchCentre) -> float:
