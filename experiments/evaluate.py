@@ -329,8 +329,11 @@ def _what(scheme: str) -> str:
 def _robustness(cells: Cells) -> dict[str, Any]:
     """Per perturbation group and scheme: the RMSE over every (seed, draw), diverged counted."""
     groups: dict[str, dict[str, list[float | None]]] = {}
+    saturated: dict[tuple[str, str], int] = {}
     for r in cells.perturbed:
         group, scheme = r["perturbation"], r["scheme"]
+        if (r.get("saturated_fraction") or 0.0) > 0.0:
+            saturated[group, scheme] = saturated.get((group, scheme), 0) + 1
         v = None
         if r.get("status") == "ok" and not r.get("diverged") and r.get("rmse") is not None:
             v = float(r["rmse"])
@@ -343,6 +346,7 @@ def _robustness(cells: Cells) -> dict[str, Any]:
             out[group][scheme] = {
                 "runs": len(vs),
                 "not_finished": sum(v is None for v in vs),
+                "saturated": saturated.get((group, scheme), 0),  # runs that hit the limit
                 "median": float(np.median(ok)) if ok.size else None,
                 "p10": float(np.percentile(ok, 10)) if ok.size else None,
                 "p90": float(np.percentile(ok, 90)) if ok.size else None,
@@ -583,8 +587,8 @@ def evaluation_markdown(ev: dict[str, Any]) -> str:
             lines += [
                 f"### {group}",
                 "",
-                "| scheme | runs | not finished | median [p10, p90] |",
-                "| --- | --- | --- | --- |",
+                "| scheme | runs | not finished | saturated | median [p10, p90] |",
+                "| --- | --- | --- | --- | --- |",
             ]
             for s, e in by.items():
                 med = (
@@ -592,7 +596,9 @@ def evaluation_markdown(ev: dict[str, Any]) -> str:
                     if e["median"] is None
                     else f"{e['median']:.4f} [{e['p10']:.4f}, {e['p90']:.4f}]"
                 )
-                lines.append(f"| {s} | {e['runs']} | {e['not_finished']} | {med} |")
+                lines.append(
+                    f"| {s} | {e['runs']} | {e['not_finished']} | {e['saturated']} | {med} |"
+                )
             lines.append("")
     lines += [
         "## Runs",

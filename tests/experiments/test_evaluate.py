@@ -148,3 +148,36 @@ def test_the_quick_evaluation_runs_end_to_end(tmp_path, capsys):
     again = json.loads((out / evaluate.EVALUATION_JSON).read_text())
     assert again["tasks"]["computed"] == 0
     assert again["cells"] == json.loads(before)["cells"]
+
+
+def test_robustness_counts_the_runs_that_did_not_finish_or_saturated():
+    spec = evaluate.evaluation_spec(2, quick=True)
+    rows = _rows(spec, _paper_like)
+    for draw, (diverged, sat, rmse) in enumerate(
+        [(False, 0.0, 0.12), (True, 0.3, None), (False, 0.05, 0.14), (False, 0.0, 0.10)]
+    ):
+        rows.append(
+            {
+                "kind": "evaluate",
+                "status": "ok",
+                "reference": "paper",
+                "family": "combined",
+                "scheme": "multi_modal",
+                "k_i": 4.0,
+                "seed": draw % 2,
+                "perturbation": "stiffness",
+                "draw": draw // 2,
+                "diverged": diverged,
+                "saturated_fraction": sat,
+                "rmse": rmse,
+            }
+        )
+    ev = evaluate.summarise(spec, rows)
+    rob = ev["robustness"]["stiffness"]["multi_modal"]
+    assert (rob["runs"], rob["not_finished"], rob["saturated"]) == (4, 1, 2)
+    assert rob["median"] == pytest.approx(0.12)
+    # the draws stay out of the nominal cells
+    nominal = ev["tables"]["ki_4"]["multi_modal"]["all"]["rmse"]
+    assert nominal["mean"] == pytest.approx(
+        np.mean([_paper_like("multi_modal", 4.0, "all", s) for s in (0, 1)])
+    )
