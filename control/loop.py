@@ -13,7 +13,7 @@ import numpy as np
 from srm.control.controller import TrackingController
 from srm.control.multimodal import MultiModalEstimator
 from srm.control.plants import Plant
-from srm.control.references import Reference
+from srm.control.references import Reference, segment_mask
 from srm.twin.twin import SimulationDiverged
 
 
@@ -52,14 +52,7 @@ class ClosedLoopResult:
         ``measured=False`` takes the twin's true x1, ``commanded=False`` the smoothed r1."""
         x = self.x1 if measured else self.x1_true
         r = self.r1_commanded if commanded and self.r1_commanded is not None else self.r1
-        sel = np.ones(x.size, dtype=bool)
-        if segment not in (None, "all"):  # every segment of that name (blocks repeat names)
-            match = [s for s in self.segments if s.name == segment]
-            if not match:
-                raise KeyError(f"no segment {segment!r}")
-            sel[:] = False
-            for seg in match:
-                sel[seg.start : seg.stop] = True
+        sel = segment_mask(self.segments, x.size, segment)  # every segment of that name
         e = x[sel] - r[sel]
         return float(np.sqrt(np.mean(e**2)))
 

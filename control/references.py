@@ -120,6 +120,20 @@ class Segment:
         return slice(self.start, self.stop)
 
 
+def segment_mask(segments: Sequence[Segment], n: int, name: str | None = None) -> np.ndarray:
+    """Boolean (n,) mask of every segment called ``name`` (None/"all": every sample); a segment
+    reaching past n (a run stopped early) is cut at n."""
+    if name in (None, "all"):
+        return np.ones(n, dtype=bool)
+    found = [seg for seg in segments if seg.name == name]
+    if not found:
+        raise KeyError(f"no segment {name!r}; segments: {[s.name for s in segments]}")
+    m = np.zeros(n, dtype=bool)
+    for seg in found:
+        m[seg.slice] = True
+    return m
+
+
 @dataclass(frozen=True)
 class Reference:
     """r1 (rad), r2 (rad/s), r3 (rad/s^2) at samples t_k = k / rate; arrays of shape (n,)."""
@@ -201,15 +215,7 @@ class Reference:
 
     def mask(self, name: str | None = None) -> np.ndarray:
         """Boolean (n,) mask of every segment with that name (None/"all": every sample)."""
-        if name in (None, "all"):
-            return np.ones(self.n, dtype=bool)
-        found = [seg for seg in self.segments if seg.name == name]
-        if not found:
-            raise KeyError(f"no segment {name!r}; segments: {[s.name for s in self.segments]}")
-        m = np.zeros(self.n, dtype=bool)
-        for seg in found:
-            m[seg.slice] = True
-        return m
+        return segment_mask(self.segments, self.n, name)
 
     def rmse(self, x1: np.ndarray, segment: str | None = None, *, commanded: bool = True) -> float:
         """RMSE (rad) of x1 against the commanded reference (``commanded=False``: against the
@@ -290,11 +296,8 @@ def sine_reference(
     at t = duration, the first sample after this reference (where a following block starts).
     """
     rate = _positive("rate", rate)
-    frequency = _positive("frequency", frequency)
-    if not math.isfinite(amplitude):
-        raise ValueError(f"amplitude must be finite, got {amplitude!r}")
-    if frequency >= rate / 2:
-        raise ValueError(f"frequency must be < rate/2 = {rate / 2} Hz, got {frequency}")
+    frequency = _below_nyquist("frequency", frequency, rate)
+    amplitude = _finite("amplitude", amplitude)
     n = _samples(duration, rate)
     t = np.arange(n) / rate
     w0 = 2.0 * math.pi * frequency

@@ -172,7 +172,7 @@ def _family_mean(cells: Cells, refs: Sequence[str], scheme: str, k_i: float) -> 
 def summarise(spec: sweep.Spec, table_rows: Iterable[dict[str, Any]]) -> dict[str, Any]:
     """evaluation.json from the sweep's task rows (pure: the statistics of what was measured)."""
     cells = Cells(table_rows, spec.seeds)
-    combined = [n for n in cells.references("combined")]
+    combined = cells.references("combined")
     paper_ref = combined[0] if combined else None
     out: dict[str, Any] = {
         "format": FORMAT,
@@ -223,24 +223,19 @@ def summarise(spec: sweep.Spec, table_rows: Iterable[dict[str, Any]]) -> dict[st
                     for seg in ("step", "sine", "all")
                 }
     out["tables"] = tables
-    # The paper's findings, paired over seeds
+
+    # The paper's findings, paired over seeds (no paper trajectory: every value not measured)
+    def paper(cell: tuple[str, str, str]) -> list[float | None]:
+        key, scheme, seg = cell
+        if paper_ref is None:
+            return [None] * len(spec.seeds)
+        return cells.values(paper_ref, scheme, TABLE_KI[key], _column("rmse", seg))
+
     found = []
     for text, comparisons in FINDINGS:
         comps = []
         for a, b, factor in comparisons:
-            va = (
-                cells.values(paper_ref, a[1], TABLE_KI[a[0]], _column("rmse", a[2]))
-                if paper_ref
-                else []
-            )
-            vb = (
-                cells.values(paper_ref, b[1], TABLE_KI[b[0]], _column("rmse", b[2]))
-                if paper_ref
-                else []
-            )
-            if not paper_ref or not va:
-                va = vb = [None] * len(spec.seeds)
-            c = st.paired_less(va, vb, factor=factor)
+            c = st.paired_less(paper(a), paper(b), factor=factor)
             comps.append({"a": "/".join(a), "b": "/".join(b), "factor": factor, **c.to_dict()})
         status = st.combine([c["status"] for c in comps])
         found.append(
@@ -398,11 +393,7 @@ def classifier_delays(rate: float) -> dict[str, Any]:
 
 
 def _iv(d: dict[str, Any] | None, fmt: str = ".4f") -> str:
-    if d is None:
-        return "-"
-    if d.get("finite"):
-        return f"{d['mean']:{fmt}} [{d['lo']:{fmt}}, {d['hi']:{fmt}}]"
-    return "failed" if d.get("n", 0) >= 2 else "n < 2"
+    return "-" if d is None else st.interval_text(d, fmt)
 
 
 # A comparison that is not a paper finding ("a < b" against the multi-modal scheme) says which
@@ -700,9 +691,11 @@ def run_evaluation(
 ) -> dict[str, Any]:
     """Compute what is missing on the sweep engine, then write evaluation.json, .md, figures."""
     out = Path(out_dir)
-    run = sweep.run_sweep(spec, out, cluster=cluster, workers=workers, progress=progress)
+    graph = sweep.build_graph(spec)
+    run = sweep.run_sweep(
+        spec, out, cluster=cluster, workers=workers, progress=progress, graph=graph
+    )
     with stage("evaluate: statistics, evaluation.json, evaluation.md, figures"):
-        graph = sweep.build_graph(spec)
         ev = summarise(spec, sweep.rows(graph, out))
         rate = spec.base_params().sensor.rate
         ev["classifier"] = classifier_delays(rate)

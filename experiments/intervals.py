@@ -17,7 +17,7 @@ A failed value is never dropped to rescue a comparison: one non-finite seed fail
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -66,12 +66,15 @@ class Interval:
         }
 
     def text(self, fmt: str = ".4f") -> str:
-        """ "m [lo, hi]", or why there is no interval."""
-        if self.finite:
-            return f"{self.mean:{fmt}} [{self.lo:{fmt}}, {self.hi:{fmt}}]"
-        if self.n < 2:
-            return "n < 2"
-        return "failed"
+        """The mean and interval as "m [lo, hi]", or why there is none."""
+        return interval_text(self.to_dict(), fmt)
+
+
+def interval_text(d: Mapping[str, Any], fmt: str = ".4f") -> str:
+    """``Interval.to_dict()`` as "m [lo, hi]", or why there is no interval."""
+    if d["finite"]:
+        return f"{d['mean']:{fmt}} [{d['lo']:{fmt}}, {d['hi']:{fmt}}]"
+    return "n < 2" if d["n"] < 2 else "failed"
 
 
 def _values(values: Iterable[float | None]) -> np.ndarray:

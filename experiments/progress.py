@@ -74,29 +74,27 @@ GROUP_LIMIT = 12  # more files than this under one folder of DIR are listed as a
 def grouped(paths: Iterable[Path], out_dir: Path, *, relative: bool = False) -> list[str]:
     """One line per path, but one "FOLDER/ (N files)" line for a folder of DIR that holds more
     than GROUP_LIMIT of them (a sweep's tasks/ holds thousands)."""
-    paths = list(paths)
-    top: dict[str, list[Path]] = {}
-    for p in paths:
+
+    def parts(p: Path) -> tuple[str, ...]:
         try:
-            parts = p.relative_to(out_dir).parts
+            return p.relative_to(out_dir).parts
         except ValueError:
-            parts = ()
-        if len(parts) > 1:
-            top.setdefault(parts[0], []).append(p)
-    big = {name for name, ps in top.items() if len(ps) > GROUP_LIMIT}
+            return ()
+
+    rows = [(p, parts(p)) for p in paths]
+    top: dict[str, int] = {}
+    for _, ps in rows:
+        if len(ps) > 1:
+            top[ps[0]] = top.get(ps[0], 0) + 1
     out, shown = [], set()
-    for p in paths:
-        try:
-            parts = p.relative_to(out_dir).parts
-        except ValueError:
-            parts = ()
-        if len(parts) > 1 and parts[0] in big:
-            if parts[0] not in shown:
-                shown.add(parts[0])
-                folder = Path(parts[0]) if relative else out_dir / parts[0]
-                out.append(f"{folder}/ ({len(top[parts[0]])} files)")
+    for p, ps in rows:
+        if len(ps) > 1 and top[ps[0]] > GROUP_LIMIT:
+            if ps[0] not in shown:
+                shown.add(ps[0])
+                folder = Path(ps[0]) if relative else out_dir / ps[0]
+                out.append(f"{folder}/ ({top[ps[0]]} files)")
             continue
-        out.append(str(p.relative_to(out_dir)) if relative and parts else str(p))
+        out.append(str(p.relative_to(out_dir)) if relative and ps else str(p))
     return out
 
 

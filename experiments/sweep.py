@@ -1758,12 +1758,13 @@ def run_sweep(
     workers: int | None = None,
     client: Any = None,
     progress: bool = True,
+    graph: Graph | None = None,
 ) -> RunReport:
-    """Build the graph, compute what is missing on the cluster (or on ``client``), write the
-    table, sweep.md and the figures."""
+    """Build the graph (or take ``graph``, ``build_graph(spec)`` made already), compute what is
+    missing on the cluster (or on ``client``), write the table, sweep.md and the figures."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    graph = build_graph(spec)
+    graph = build_graph(spec) if graph is None else graph
     own = client is None
     if own:
         client = open_client(cluster, workers=workers, slurm=spec.slurm)
