@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any, cast
 
 import numpy as np
-from srm.learn.excitation import sine_excitation, step_excitation
+from srm.learn.bands import PAPER_BANDS, Band, is_band_name
 from srm.learn.targets import (
     EQ5_FORMS,
     MA_WINDOW,
@@ -34,8 +34,7 @@ from srm.learn.targets import (
 from srm.twin.atomic import FileCheck, atomic_write, atomic_write_json, is_sha256, seal_json
 
 FORMAT = "srm-lstm-dataset/1"
-BANDS = {"low_omega": "step", "high_omega": "sine"}  # band -> excitation (paper IV.B)
-_BAND_INDEX = {"low_omega": 0, "high_omega": 1}  # mixed into the seeds so bands are independent
+BANDS = {b.name: b.excitation for b in PAPER_BANDS}  # the paper's bands -> excitation (IV.B)
 RUN_ARRAYS = ("command", "tau", "x1", "x2", "z_star", "z_true", "z_true_rel", "tau_true")
 # What an estimator may read, in SI units: x1 (rad), x2 (rad/s), tau (N m, the moment applied
 # over the previous sample).
@@ -47,19 +46,20 @@ TRUTH_ARRAYS = ("x1", "x2", "x1_true", "z_true", "tau_true")  # recorded per sam
 # Open-loop runs
 
 
-def excitation(
-    band: str, n: int, *, rate: float, rng: np.random.Generator, amplitude: float = 2.0
-) -> np.ndarray:
+def as_band(band: str | Band) -> Band:
+    """A ``Band``, or the paper's band of that name (``models/bands.toml``)."""
+    return band if isinstance(band, Band) else PAPER_BANDS[band]
+
+
+def excitation(band: str | Band, n: int, *, rate: float, rng: np.random.Generator) -> np.ndarray:
     """The band's excitation command A (bar), shape (n,): eq. 3 steps or eq. 4 sines."""
-    if band not in BANDS:
-        raise ValueError(f"band must be one of {tuple(BANDS)}, got {band!r}")
-    fn = step_excitation if BANDS[band] == "step" else sine_excitation
-    return fn(n, rate=rate, rng=rng, amplitude=amplitude)
+    return as_band(band).excite(n, rate=rate, rng=rng)
 
 
-def run_seeds(seed: int, band: str, n_runs: int) -> list[tuple[int, int]]:
-    """(twin seed, excitation seed) per run, independent across runs and bands."""
-    root = np.random.SeedSequence([int(seed), _BAND_INDEX[band]])
+def run_seeds(seed: int, band: str | Band, n_runs: int) -> list[tuple[int, int]]:
+    """(twin seed, excitation seed) per run, independent across runs and bands (the band's index
+    in its table is mixed into the seed)."""
+    root = np.random.SeedSequence([int(seed), as_band(band).index])
     return [
         cast(tuple[int, int], tuple(int(v) for v in child.generate_state(2)))
         for child in root.spawn(n_runs)
@@ -67,7 +67,7 @@ def run_seeds(seed: int, band: str, n_runs: int) -> list[tuple[int, int]]:
 
 
 def simulate_run(
-    params: Any, *, band: str, n_samples: int, twin_seed: int, excitation_seed: int
+    params: Any, *, band: str | Band, n_samples: int, twin_seed: int, excitation_seed: int
 ) -> dict[str, np.ndarray]:
     """One open-loop run of a fresh ``Twin(params, seed=twin_seed)``: arrays of shape (n_samples,)
     for command (bar), tau = gamma A (N m), x1 (rad), x2 (rad/s) and the truths x1_true (rad),
@@ -93,7 +93,7 @@ def simulate_run(
 def simulate_runs_batched(
     params: Any,
     *,
-    band: str,
+    band: str | Band,
     n_samples: int,
     seeds: list[tuple[int, int]],
     nthread: int = 0,
@@ -117,7 +117,7 @@ def simulate_runs_batched(
 
         steps = tqdm(
             steps,
-            desc=f"simulate {band} ({len(seeds)} runs)",
+            desc=f"simulate {as_band(band).name} ({len(seeds)} runs)",
             unit="sample",
             leave=False,
             mininterval=0.5,
@@ -145,7 +145,7 @@ def simulate_runs_batched(
 class Dataset:
     """Runs of one band, arrays (runs, samples), with everything needed to use them later."""
 
-    band: str
+    band: str  # the band's name
     rate: float  # Hz
     gamma: float  # N m/bar
     command: np.ndarray  # bar
@@ -164,10 +164,18 @@ class Dataset:
     normalisation: dict[str, Any] = field(default_factory=dict)  # of the training runs
     eq5_form: str = "filtered"  # ``reconstruct_hysteresis`` form that made z_star
     eq5_window: int = MA_WINDOW  # samples, the moving-average window that made z_star
+    excitation: str = ""  # "step" or "sine"; "" = the paper's band of that name
 
     def __post_init__(self) -> None:
-        if self.band not in BANDS:
-            raise ValueError(f"band must be one of {tuple(BANDS)}, got {self.band!r}")
+        if not self.excitation:
+            if self.band not in BANDS:
+                raise ValueError(
+                    f"band must be one of the paper's {tuple(BANDS)} unless its excitation is "
+                    f"given, got {self.band!r}"
+                )
+            object.__setattr__(self, "excitation", BANDS[self.band])
+        if self.excitation not in ("step", "sine"):
+            raise ValueError(f"excitation must be 'step' or 'sine', got {self.excitation!r}")
         if self.eq5_form not in EQ5_FORMS:
             raise ValueError(f"eq5_form must be one of {EQ5_FORMS}, got {self.eq5_form!r}")
         if not (
@@ -233,7 +241,7 @@ class Dataset:
         """True (runs, samples) within ``before`` samples ahead of and ``after`` samples behind a
         jump of the command (eq. 3's redraws; eq. 4's sines are continuous and have none)."""
         mask = np.zeros(self.command.shape, dtype=bool)
-        if BANDS[self.band] != "step":
+        if self.excitation != "step":
             return mask
         runs, ks = np.nonzero(np.diff(self.command, axis=1) != 0)
         ks = ks + 1  # the first sample of the new value
@@ -273,7 +281,7 @@ def generate_dataset(
     plant: Any,
     *,
     centre: BranchCentre,
-    band: str,
+    band: str | Band,
     n_runs: int,
     n_held_out: int,
     duration: float,
@@ -286,9 +294,9 @@ def generate_dataset(
     """Simulate ``n_runs`` independent open-loop runs of ``duration`` s (the last ``n_held_out``
     are held out) and reconstruct z* by eq. 5 with ``plant``. ``centre``: the twin's exact branch
     centre from the identification that made ``plant`` (for z_true_rel). The runs step together
-    on one ``BatchTwin``; ``workers``: its threads (default all cores)."""
-    if band not in BANDS:
-        raise ValueError(f"band must be one of {tuple(BANDS)}, got {band!r}")
+    on one ``BatchTwin``; ``workers``: its threads (default all cores). ``band``: a ``Band``, or
+    the name of one of the paper's."""
+    band = as_band(band)
     if not (n_runs >= 2 and 1 <= n_held_out < n_runs):
         raise ValueError(
             f"need n_runs >= 2 and 1 <= n_held_out < n_runs, got {n_runs}, {n_held_out}"
@@ -322,7 +330,8 @@ def generate_dataset(
     )
     arrays["z_true_rel"] = arrays["z_true"] - centre(np.stack([r["x1_true"] for r in runs]))
     return Dataset(
-        band=band,
+        band=band.name,
+        excitation=band.excitation,
         rate=float(rate),
         gamma=float(runs[0]["gamma"]),
         twin_seeds=tuple(s[0] for s in seeds),
@@ -364,7 +373,7 @@ def save_dataset(ds: Dataset, path: str | Path) -> tuple[Path, Path]:
     meta = {
         "format": FORMAT,
         "band": ds.band,
-        "excitation": BANDS[ds.band],
+        "excitation": ds.excitation,
         "rate": ds.rate,
         "gamma": ds.gamma,
         "n_runs": ds.n_runs,
@@ -392,8 +401,11 @@ def save_dataset(ds: Dataset, path: str | Path) -> tuple[Path, Path]:
 
 def _check_meta(meta: dict[str, Any], check: FileCheck) -> dict[str, Any]:
     """The metadata's fields, type and range checked (after its digest matched)."""
-    band = check.string(check.get(meta, "band"), "band", tuple(BANDS))
-    check.string(check.get(meta, "excitation"), "excitation", (BANDS[band],))
+    band = check.string(check.get(meta, "band"), "band")
+    if not is_band_name(band):
+        raise check.error("band", band, "a band name (lower-case letters, digits and '_')")
+    kinds = (BANDS[band],) if band in BANDS else ("step", "sine")  # the paper's keep their own
+    check.string(check.get(meta, "excitation"), "excitation", kinds)
     check.number(check.get(meta, "rate"), "rate", lo=0.0, lo_open=True)
     check.number(check.get(meta, "gamma"), "gamma", lo=0.0, lo_open=True)
     n_runs = check.integer(check.get(meta, "n_runs"), "n_runs", lo=1)
@@ -491,6 +503,7 @@ def load_dataset(
 def _dataset_from(meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> Dataset:
     return Dataset(
         band=meta["band"],
+        excitation=meta["excitation"],
         rate=float(meta["rate"]),
         gamma=float(meta["gamma"]),
         twin_seeds=tuple(meta["twin_seeds"]),

@@ -390,7 +390,7 @@ def test_an_edited_dataset_json_is_refused(tmp_path):
     ("field", "value", "message"),
     [
         ("band", 3, "field 'band' is 3, expected a string"),
-        ("band", "mid_omega", r"field 'band' is 'mid_omega', expected one of"),
+        ("band", "Mid-Omega", r"field 'band' is 'Mid-Omega', expected a band name"),
         ("rate", "25", "field 'rate' is '25', expected a finite number"),
         ("rate", 0.0, r"field 'rate' is 0.0, expected a finite number in \(0.0, inf\]"),
         ("gamma", None, "field 'gamma' is None"),
