@@ -256,7 +256,7 @@ def desa_frequency(r: np.ndarray, *, rate: float) -> np.ndarray:
     return _desa(r, rate)[0]
 
 
-def detect_modes(
+def detect_frequency(
     r: np.ndarray,
     *,
     rate: float,
@@ -264,12 +264,13 @@ def detect_modes(
     dwell: float = DETECT_DWELL,
     rate_tol: float = DETECT_RATE_TOL,
 ) -> np.ndarray:
-    """Real-time mode per sample (n,) int8 (LOW_OMEGA / HIGH_OMEGA) by rule (2) of the module
-    docstring: DESA frequency, a motion dwell and a half-period proof for later upward switches.
+    """Real-time dominant frequency per sample (n,) Hz: the held DESA frequency f^_k where rule
+    (2) of the module docstring says the reference oscillates at or above ``threshold``, else 0.
 
-    Strictly causal: mode k depends on r[:k+1] only. ``dwell`` (s): how long a motion must last
+    Strictly causal: sample k depends on r[:k+1] only. ``dwell`` (s): how long a motion must last
     to be an oscillation rather than a step blend; ``rate_tol`` (rad/s): the reference rate below
-    which (over two sample differences) a set point holds.
+    which (over two sample differences) a set point holds. ``detect_modes`` thresholds it at
+    ``threshold``; an N-band table looks it up in its edges (``Bands.band_of``).
     """
     r, rate = _check_detect(r, rate)
     nyquist = rate / 2
@@ -287,7 +288,7 @@ def detect_modes(
     sign = np.where(big, np.sign(v), 0.0)
     n_dwell = math.ceil(dwell * rate - 1e-9)
     half_max = 0.5 / threshold  # s: a sine at f >= w_l reverses at least this often
-    modes = np.zeros(r.size, dtype=np.int8)
+    out = np.zeros(r.size)
     run, f_hat, s, last_rev, half, high = 0, 0.0, 0.0, -1, math.inf, False
     for k, (mk, fk, sk) in enumerate(zip(moving.tolist(), f.tolist(), sign.tolist(), strict=True)):
         if mk:
@@ -303,8 +304,24 @@ def detect_modes(
                 last_rev = k
             s = sk
         high = run >= n_dwell and f_hat >= threshold and (high or run == n_dwell or half < half_max)
-        modes[k] = HIGH_OMEGA if high else LOW_OMEGA
-    return modes
+        if high:
+            out[k] = f_hat
+    return out
+
+
+def detect_modes(
+    r: np.ndarray,
+    *,
+    rate: float,
+    threshold: float = W_L,
+    dwell: float = DETECT_DWELL,
+    rate_tol: float = DETECT_RATE_TOL,
+) -> np.ndarray:
+    """Real-time mode per sample (n,) int8 (LOW_OMEGA / HIGH_OMEGA) by rule (2) of the module
+    docstring: DESA frequency, a motion dwell and a half-period proof for later upward switches
+    (``detect_frequency`` at ``threshold``; its arguments)."""
+    f = detect_frequency(r, rate=rate, threshold=threshold, dwell=dwell, rate_tol=rate_tol)
+    return np.where(f > 0.0, HIGH_OMEGA, LOW_OMEGA).astype(np.int8)
 
 
 def _modes(

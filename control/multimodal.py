@@ -22,7 +22,9 @@ from srm.control.classifier import (
     W_L,
     WINDOW,
     classify_modes,
+    detect_frequency,
     detect_modes,
+    stft_dominant_frequency,
 )
 from srm.control.estimators import Estimator
 from srm.control.references import Reference
@@ -220,8 +222,6 @@ def spectral_weights(
 ) -> np.ndarray:
     """(B2): each band's share of the reference's STFT energy per sample, (n, len(edges) + 1);
     ``edges`` (Hz): the band boundaries f_1 < ... < f_{N-1}."""
-    from srm.control.classifier import stft_dominant_frequency
-
     e = np.asarray(edges, dtype=float)
     if e.ndim != 1 or e.size == 0 or not np.all(np.isfinite(e)) or np.any(e <= 0):
         raise ValueError(f"edges must be one or more band boundaries > 0 Hz, got {edges!r}")
@@ -242,3 +242,128 @@ def spectral_weights(
     moving = ~res.flat
     w[moving] = energy[moving] / energy[moving].sum(axis=1, keepdims=True)
     return w
+
+
+# ---------------------------------------------------------------------------------------------
+# N bands: the classifier's band per sample, and the N-band blend
+#
+# A bands table (``srm.learn.bands``) orders N estimators by the reference frequencies they serve,
+# edges 0 < f_1 < ... < f_{N-1} (band b serves [f_b, f_{b+1})). The band of sample k is
+#
+#     mu_k = #{b >= 1 : f_b <= f^_k}                                                       (B3)
+#
+# of a dominant frequency f^_k: the real-time detector's (``detect_frequency`` with threshold f_1:
+# 0 Hz at rest and below f_1, so band 0, the step band) or the STFT's (offline, causal). The
+# N-band estimate is (B1)'s smoothed switch over mu (``multi_band_estimator``); with two bands,
+# edge w_l and tau_b = 0 it is the paper's switch.
+
+
+def band_schedule(
+    r: np.ndarray,
+    *,
+    rate: float,
+    edges: Sequence[float],
+    classifier: str = "realtime",
+    window: int = WINDOW,
+    nfft: int = NFFT,
+) -> np.ndarray:
+    """(B3): the band index (n,) int8 of each sample of the reference r, for band ``edges``
+    (Hz, increasing, > 0; empty for one band) by ``classifier`` (one of CLASSIFIERS)."""
+    if classifier not in CLASSIFIERS:
+        raise ValueError(f"classifier must be one of {CLASSIFIERS}, got {classifier!r}")
+    e = np.asarray(edges, dtype=float)
+    if e.ndim != 1 or not np.all(np.isfinite(e)) or np.any(e <= 0) or np.any(np.diff(e) <= 0):
+        raise ValueError(f"edges must be increasing band boundaries > 0 Hz, got {edges!r}")
+    r = np.asarray(r, dtype=float)
+    if e.size == 0:
+        return np.zeros(r.size, dtype=np.int8)
+    if classifier == "realtime":
+        f = detect_frequency(r, rate=rate, threshold=float(e[0]))
+    else:
+        res = stft_dominant_frequency(
+            r, rate=rate, window=window, nfft=nfft, causal=classifier == "causal"
+        )
+        f = res.dominant
+    return np.searchsorted(e, f, side="right").astype(np.int8)
+
+
+def multi_band_estimator(
+    estimators: Sequence[Estimator],
+    reference: Reference,
+    *,
+    edges: Sequence[float],
+    classifier: str = "realtime",
+    tau: float = BLEND_TAU,
+) -> BlendedEstimator:
+    """N band estimators (in their table's order) blended by (B1) over (B3)'s band schedule of
+    ``reference.r1``; ``tau`` (s) = 0 is the hard switch."""
+    if len(estimators) != len(edges) + 1:
+        raise ValueError(
+            f"{len(edges) + 1} bands (edges {list(edges)}) need as many estimators, "
+            f"got {len(estimators)}"
+        )
+    modes = band_schedule(reference.r1, rate=reference.rate, edges=edges, classifier=classifier)
+    weights = smoothed_switch_weights(
+        modes.astype(np.int64), n_bands=len(estimators), rate=reference.rate, tau=tau
+    )
+    est = BlendedEstimator(estimators, weights)
+    est.name = "multi_band"
+    return est
+
+
+class FrequencyAwareEstimator:
+    """One LSTM that reads the reference's real-time dominant frequency f_ref (Hz) beside x1, x2
+    (and tau, if it takes it): the frequency-aware rival of N band networks.
+
+    ``streaming``: a ``srm.learn.estimator.StreamingEstimator`` whose features include "f_ref";
+    ``f_ref`` (n,): the schedule, one value per control sample (``from_reference``).
+    """
+
+    name = "frequency_aware"
+
+    def __init__(self, streaming: object, f_ref: np.ndarray) -> None:
+        features = getattr(streaming, "features", ())
+        if "f_ref" not in features:
+            raise ValueError(
+                f"a frequency-aware estimator's network must read 'f_ref'; it reads {features}"
+            )
+        f = np.asarray(f_ref, dtype=float)
+        if f.ndim != 1 or f.size == 0 or not np.all(np.isfinite(f)) or np.any(f < 0):
+            raise ValueError("f_ref must be a non-empty 1-D array of finite frequencies >= 0 Hz")
+        self.streaming = streaming
+        self.f_ref = f
+        self.takes_tau = "tau" in features
+        self.reset()
+
+    @classmethod
+    def from_reference(
+        cls, streaming: object, reference: Reference, *, threshold: float = W_L
+    ) -> FrequencyAwareEstimator:
+        """f_ref = ``detect_frequency`` of ``reference.r1`` at ``threshold`` (Hz), the lowest
+        band edge: the schedule the network was trained on (``frequency_feature``)."""
+        return cls(
+            streaming, frequency_feature(reference.r1, rate=reference.rate, threshold=threshold)
+        )
+
+    def reset(self) -> None:
+        self.streaming.reset()  # type: ignore[attr-defined]
+        self.k = 0
+
+    def step(self, x1: float, x2: float, tau: float) -> float:
+        """Step the network with sample k's inputs and f_ref_k; return hat z (N m)."""
+        if self.k >= self.f_ref.size:
+            raise IndexError(
+                f"the f_ref schedule holds {self.f_ref.size} samples; sample {self.k} requested"
+            )
+        f = float(self.f_ref[self.k])
+        self.k += 1
+        step = self.streaming.step  # type: ignore[attr-defined]
+        return float(step(x1, x2, tau if self.takes_tau else None, f_ref=f))
+
+
+def frequency_feature(signal: np.ndarray, *, rate: float, threshold: float = W_L) -> np.ndarray:
+    """The frequency-aware estimator's f_ref (Hz) of a signal that plays the reference: the
+    real-time detector's frequency (``detect_frequency``), 0 at rest and below ``threshold``.
+    Training computes it on the excitation command, control on the reference: the same causal
+    rule on both, so the network sees at run time what it saw in training."""
+    return detect_frequency(signal, rate=rate, threshold=threshold)

@@ -23,22 +23,27 @@ from srm.twin.atomic import DIGEST_FIELD, FileCheck, atomic_write, canonical_jso
 from torch import nn
 
 CHECKPOINT_FORMAT = "srm-lstm-estimator/1"
+# An estimator's inputs: the data set's FEATURES, and "f_ref" (Hz): the reference's real-time
+# dominant frequency, which the caller computes (the classifier's ``detect_frequency``: training
+# on the excitation command, control on the reference), for the frequency-aware estimator.
+INPUTS = (*FEATURES, "f_ref")
 
 
 @dataclass(frozen=True)
 class EstimatorConfig:
     """Table I network configuration."""
 
-    features: tuple[str, ...] = ("x1", "x2")  # Table I: X1, X2; ("x1", "x2", "tau") adds the input
+    features: tuple[str, ...] = ("x1", "x2")  # Table I: X1, X2; "tau" adds the input, "f_ref" the
+    # reference's dominant frequency (the frequency-aware estimator)
     hidden_size: int = 5  # Table I: 5 hidden units
     response_scale: float = 1.0e4  # Table I: response scaling 10^4 x (network output = 1e4 z / N m)
 
     def __post_init__(self) -> None:
         feats = tuple(self.features)
         object.__setattr__(self, "features", feats)
-        if not feats or len(set(feats)) != len(feats) or any(f not in FEATURES for f in feats):
+        if not feats or len(set(feats)) != len(feats) or any(f not in INPUTS for f in feats):
             raise ValueError(
-                f"EstimatorConfig.features must be distinct names from {FEATURES}, got {feats!r}"
+                f"EstimatorConfig.features must be distinct names from {INPUTS}, got {feats!r}"
             )
         if not (isinstance(self.hidden_size, int) and 1 <= self.hidden_size <= 256):
             raise ValueError(
@@ -140,11 +145,11 @@ def _numpy_weights(model: LSTMEstimator) -> dict[str, np.ndarray]:
     return sd
 
 
-_STEP_SLOTS = ("x1", "x2", "tau")  # the argument order of StreamingEstimator.step
+_STEP_SLOTS = ("x1", "x2", "tau", "f_ref")  # the argument order of StreamingEstimator.step
 
 
 class StreamingEstimator:
-    """One sample (x1, x2[, tau]) -> hat z (N m), keeping its own LSTM state; plain numpy.
+    """One sample (x1, x2[, tau][, f_ref]) -> hat z (N m), keeping its own LSTM state; plain numpy.
 
     The input normalisation and the response scaling are folded into the weights, and the three
     sigmoid gates are computed as 0.5 tanh(x / 2) + 0.5 so that one tanh covers all four gates.
@@ -158,22 +163,25 @@ class StreamingEstimator:
         mean, std = np.array(model.normalisation.mean), np.array(model.normalisation.std)
         w_ih = w["lstm.weight_ih_l0"] / std  # (4H, F), acting on raw features
         b = w["lstm.bias_ih_l0"] + w["lstm.bias_hh_l0"] - w_ih @ mean
-        # step() takes (x1, x2, tau) in this order whatever the config's feature order: each
-        # feature's column goes to its slot, an absent feature's slot has zero weight.
-        slots = np.zeros((w_ih.shape[0], len(_STEP_SLOTS)))
+        # step() takes (x1, x2, tau[, f_ref]) in this order whatever the config's feature order:
+        # each feature's column goes to its slot, an absent feature's slot has zero weight (the
+        # f_ref slot exists only for a network that reads it, so the others keep their sums).
+        self._takes_f = "f_ref" in self.features
+        n_slots = len(_STEP_SLOTS) - (0 if self._takes_f else 1)
+        slots = np.zeros((w_ih.shape[0], n_slots))
         for j, name in enumerate(self.features):
             slots[:, _STEP_SLOTS.index(name)] = w_ih[:, j]
-        w_all = np.concatenate([slots, w["lstm.weight_hh_l0"]], axis=1)  # (4H, 3 + H)
+        w_all = np.concatenate([slots, w["lstm.weight_hh_l0"]], axis=1)  # (4H, slots + H)
         gate_scale = np.full(4 * hidden, 0.5)  # PyTorch gate order: i, f, g, o
         gate_scale[2 * hidden : 3 * hidden] = 1.0
         self._w = np.ascontiguousarray(w_all * gate_scale[:, None])
         self._b = b * gate_scale
         self._w_out = w["head.weight"][0] / model.config.response_scale
         self._b_out = float(w["head.bias"][0]) / model.config.response_scale
-        self._n_in = len(_STEP_SLOTS)
+        self._n_in = n_slots
         self._takes_tau = "tau" in self.features
         self._hidden = hidden
-        self._v = np.zeros(self._n_in + hidden)  # [x1, x2, tau, h]
+        self._v = np.zeros(self._n_in + hidden)  # [x1, x2, tau, (f_ref,) h]
         self._h = self._v[self._n_in :]  # view: the hidden state
         self._c = np.zeros(hidden)
         self._g = np.empty(4 * hidden)  # tanh of the gate pre-activations
@@ -192,8 +200,11 @@ class StreamingEstimator:
         self._h[:] = 0.0
         self._c[:] = 0.0
 
-    def step(self, x1: float, x2: float, tau: float | None = None) -> float:
-        """Advance one sample: x1 (rad), x2 (rad/s), tau (N m, when a feature) -> hat z (N m)."""
+    def step(
+        self, x1: float, x2: float, tau: float | None = None, f_ref: float | None = None
+    ) -> float:
+        """Advance one sample: x1 (rad), x2 (rad/s), tau (N m) and f_ref (Hz), each when a
+        feature -> hat z (N m)."""
         v, g, c, tmp = self._v, self._g, self._c, self._tmp
         v[0] = x1
         v[1] = x2
@@ -201,6 +212,10 @@ class StreamingEstimator:
             if tau is None:
                 raise ValueError("this estimator takes tau as a feature; got tau=None")
             v[2] = tau
+        if self._takes_f:
+            if f_ref is None:
+                raise ValueError("this estimator takes f_ref (Hz) as a feature; got f_ref=None")
+            v[3] = f_ref
         np.dot(self._w, v, out=g)
         g += self._b
         np.tanh(g, out=g)
@@ -217,12 +232,17 @@ class StreamingEstimator:
         """Step through raw features (time, n_features) from the current state -> hat z (time,)."""
         cols = {name: j for j, name in enumerate(self.features)}
 
-        def arg(row: np.ndarray, name: str) -> float | None:
-            return float(row[cols[name]]) if name in cols else (None if name == "tau" else 0.0)
+        def arg(row: np.ndarray, name: str, absent: float | None) -> float | None:
+            return float(row[cols[name]]) if name in cols else absent
 
         return np.array(
             [
-                self.step(cast(float, arg(row, "x1")), cast(float, arg(row, "x2")), arg(row, "tau"))
+                self.step(
+                    cast(float, arg(row, "x1", 0.0)),
+                    cast(float, arg(row, "x2", 0.0)),
+                    arg(row, "tau", None),
+                    arg(row, "f_ref", None),
+                )
                 for row in np.asarray(features, dtype=float)
             ]
         )
@@ -249,10 +269,13 @@ class TorchStreamingEstimator:
         self.state = (torch.zeros(1, hidden, dtype=torch.float64),) * 2
 
     @torch.no_grad()
-    def step(self, x1: float, x2: float, tau: float | None = None) -> float:
-        given = {"x1": x1, "x2": x2, "tau": tau}
-        if "tau" in self.config.features and tau is None:
-            raise ValueError("this estimator takes tau as a feature; got tau=None")
+    def step(
+        self, x1: float, x2: float, tau: float | None = None, f_ref: float | None = None
+    ) -> float:
+        given = {"x1": x1, "x2": x2, "tau": tau, "f_ref": f_ref}
+        for name in ("tau", "f_ref"):
+            if name in self.config.features and given[name] is None:
+                raise ValueError(f"this estimator takes {name} as a feature; got {name}=None")
         vals = [given[name] for name in self.config.features]  # the config's feature order
         x = (torch.tensor([vals], dtype=torch.float64) - self.mean) / self.std
         self.state = self.cell(x, self.state)
@@ -335,11 +358,11 @@ def _check_payload(payload: dict[str, Any], check: FileCheck) -> None:
     extra = sorted(set(cfg) - {f.name for f in dataclasses.fields(EstimatorConfig)})
     if extra:
         raise check.error("config", extra, "only features, hidden_size, response_scale")
-    check.strings(cfg["features"], "config.features", FEATURES)
+    check.strings(cfg["features"], "config.features", INPUTS)
     check.integer(cfg["hidden_size"], "config.hidden_size", lo=1)
     check.number(cfg["response_scale"], "config.response_scale", lo=0.0, lo_open=True)
     norm = check.mapping(payload["normalisation"], "normalisation", ("features", "mean", "std"))
-    n = len(check.strings(norm["features"], "normalisation.features", FEATURES))
+    n = len(check.strings(norm["features"], "normalisation.features", INPUTS))
     check.numbers(norm["mean"], "normalisation.mean", length=n)
     check.numbers(norm["std"], "normalisation.std", length=n, lo=0.0, lo_open=True)
     state = check.mapping(payload["state_dict"], "state_dict")
