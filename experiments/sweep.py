@@ -52,7 +52,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from srm.control.classifier import W_L
 from srm.experiments.progress import header, snapshot, stage, summary
+from srm.learn.bands import MODELS_DIR, PAPER_BANDS, Band, Bands, bands_from_entries, load_bands
 from srm.twin.atomic import (
     FileCheck,
     atomic_write,
@@ -89,7 +91,11 @@ SCHEME_BANDS = {
     "mixed": ("mixed",),  # one LSTM trained on both bands' data (a train task over both)
     "oracle": (),
     "oracle_element": (),
+    # beyond two modes: the spec's bands table (``bands``), every band (``scheme_bands``)
+    "multi_band": (),
+    "frequency_aware": ("frequency_aware",),  # one LSTM reading f_ref, on every band's data
 }
+TABLE_SCHEMES = ("multi_band", "frequency_aware")  # the schemes that read the spec's bands table
 REPORTS = ("table", "tradeoff", "conditions")
 FAMILIES = ("sine", "step", "combined", "chirp", "triangle", "random", "blocks")
 COMBINED_KEYS = ("step_levels", "dwell", "sine_amplitude", "sine_frequencies", "sine_periods")
@@ -119,6 +125,7 @@ SPEC_KEYS = (
     "axes",
     "identify",
     "estimator",
+    "bands",
     "evaluate",
     "robustness",
     "report",
@@ -166,6 +173,7 @@ class Spec:
     identify: dict[str, Any]
     estimator: dict[str, Any]
     hypers: tuple[Hyper, ...]
+    bands: Bands  # the table of the N-band schemes (TABLE_SCHEMES); the paper's two by default
     evaluate: dict[str, Any]
     references: tuple[dict[str, Any], ...]  # one per closed-loop reference, expanded
     # per reference: the (schemes, k_i) it runs (evaluate.schemes and .k_i unless it names its own)
@@ -342,6 +350,7 @@ def parse_spec(raw: dict[str, Any], *, path: str | Path = "<spec>", quick: bool 
             "estimator.warmup", estimator["warmup"], f"< window = {estimator['window']}"
         )
     hypers = tuple(Hyper(h, e, float(m)) for h, e, m in itertools.product(hidden, epochs, minutes))
+    bands = _bands(check, data.get("bands"), path)
 
     ev = check.mapping(data.get("evaluate", {}), "evaluate")
     for k in ev:
@@ -408,6 +417,7 @@ def parse_spec(raw: dict[str, Any], *, path: str | Path = "<spec>", quick: bool 
         identify=identify,
         estimator=estimator,
         hypers=hypers,
+        bands=bands,
         evaluate=evaluate,
         references=tuple(references),
         reference_runs=tuple(reference_runs),
@@ -417,6 +427,42 @@ def parse_spec(raw: dict[str, Any], *, path: str | Path = "<spec>", quick: bool 
         quick=quick,
         raw=raw,
     )
+
+
+def _bands(check: FileCheck, raw: Any, path: str | Path) -> Bands:
+    """The spec's ``bands``: a bands table's path (relative to the spec, else to the repository's
+    ``models/``), or its [[bands]] entries inline; absent, the paper's two. A band named as one of
+    the paper's must be the paper's (it shares its data and networks)."""
+    if raw is None:
+        return PAPER_BANDS
+    if isinstance(raw, str):
+        found = Path(path).parent / raw
+        found = found if found.exists() else MODELS_DIR / Path(raw).name
+        table = load_bands(found)
+    else:
+        table = bands_from_entries(check.sequence(raw, "bands"), source=f"{path}: bands")
+    for band in table:
+        if band.name in PAPER_BANDS.names and band != PAPER_BANDS[band.name]:
+            raise check.error(
+                f"bands.{band.name}",
+                band.to_dict(),
+                f"the paper's band {band.name!r} as models/bands.toml defines it, or another name",
+            )
+    return table
+
+
+def band_task_inputs(band: Band) -> dict[str, Any]:
+    """What a data task's key holds of its band: the paper's by name, any other by definition."""
+    if band.name in PAPER_BANDS.names:
+        return {"band": band.name}
+    return {"band": band.name, "band_def": {**band.to_dict(), "index": band.index}}
+
+
+def scheme_bands(scheme: str, bands: Bands) -> tuple[str, ...]:
+    """The train tasks (band names, "mixed", "frequency_aware") a scheme's closed loop needs."""
+    if scheme == "multi_band":
+        return bands.names
+    return SCHEME_BANDS[scheme]
 
 
 def _robustness(
@@ -752,21 +798,22 @@ def build_graph(spec: Spec) -> Graph:
             if "train" not in spec.stages and "evaluate" not in spec.stages:
                 continue
             trains: dict[tuple[Hyper, str], str] = {}
-            wanted = {
-                b
-                for sc in (
-                    *(x for r in spec.reference_runs for x in r[0]),
-                    *spec.robustness.get("schemes", ()),
-                )
-                for b in SCHEME_BANDS[sc]
+            run_schemes = {
+                *(x for r in spec.reference_runs for x in r[0]),
+                *spec.robustness.get("schemes", ()),
             }
+            wanted = {b for sc in run_schemes for b in scheme_bands(sc, spec.bands)}
+            data_bands = [b for b in PAPER_BANDS if b.name in wanted or "mixed" in wanted]
+            if run_schemes & set(TABLE_SCHEMES):
+                data_bands += [b for b in spec.bands if b.name not in BANDS]
             for hyper in spec.hypers:
                 datas: dict[str, str] = {}
-                for band in BANDS:
+                for band_def in data_bands:
+                    band = band_def.name
                     n_train = max(1, round(hyper.data_minutes * 60.0 / est["run_seconds"]))
                     data_in = {
                         "params": model.digest(),
-                        "band": band,
+                        **band_task_inputs(band_def),
                         "seed": seed,
                         "n_runs": n_train + est["held_out_runs"],
                         "n_held_out": est["held_out_runs"],
@@ -786,6 +833,8 @@ def build_graph(spec: Spec) -> Graph:
                         "epochs": hyper.epochs,
                         **{k: est[k] for k in ("window", "batch_size", "warmup", "lr")},
                     }
+                    if band not in wanted:
+                        continue  # a band only pooled networks read: its data, no network
                     trains[hyper, band] = g.add(
                         "train",
                         train_in,
@@ -800,6 +849,24 @@ def build_graph(spec: Spec) -> Graph:
                         tuple(datas[b] for b in BANDS),
                         labels={**shared, "seed": seed, "band": "mixed", **hyper.label()},
                     )
+                if "frequency_aware" in wanted:
+                    # one network that reads f_ref, on every band of the table's runs together
+                    edges = spec.bands.edges
+                    trains[hyper, "frequency_aware"] = g.add(
+                        "train",
+                        {
+                            **train_in,
+                            "band": "frequency_aware",
+                            "f_threshold": float(edges[0]) if edges.size else W_L,
+                        },
+                        tuple(datas[b] for b in spec.bands.names),
+                        labels={
+                            **shared,
+                            "seed": seed,
+                            "band": "frequency_aware",
+                            **hyper.label(),
+                        },
+                    )
             if "evaluate" not in spec.stages:
                 continue
             for ref, (ref_schemes, ref_k_i) in zip(
@@ -807,18 +874,29 @@ def build_graph(spec: Spec) -> Graph:
             ):
                 for scheme in ref_schemes:
                     for k_i in ref_k_i:
-                        needs = SCHEME_BANDS[scheme]
+                        needs = scheme_bands(scheme, spec.bands)
                         hypers: tuple[Hyper | None, ...] = spec.hypers if needs else (None,)
                         for hp in hypers:
                             _add_evaluate(
-                                g, twin, model, ref, scheme, k_i, seed, hp, ident, trains, point
+                                g,
+                                twin,
+                                model,
+                                ref,
+                                scheme,
+                                k_i,
+                                seed,
+                                hp,
+                                ident,
+                                trains,
+                                point,
+                                spec.bands,
                             )
             rob = spec.robustness
             for group, spreads in (rob or {}).get("groups", {}).items():
                 for draw in range(rob["draws"]):
                     drawn = perturbed_twin(twin, group, spreads, seed, draw)
                     for scheme in rob["schemes"]:
-                        for hp in spec.hypers if SCHEME_BANDS[scheme] else (None,):
+                        for hp in spec.hypers if scheme_bands(scheme, spec.bands) else (None,):
                             _add_evaluate(
                                 g,
                                 drawn,
@@ -831,6 +909,7 @@ def build_graph(spec: Spec) -> Graph:
                                 ident,
                                 trains,
                                 {**point, "perturbation": group, "draw": draw},
+                                spec.bands,
                             )
     return g
 
@@ -847,9 +926,14 @@ def _add_evaluate(
     ident: str,
     trains: Mapping[tuple[Hyper, str], str],
     labels: Mapping[str, Any],
+    bands: Bands = PAPER_BANDS,
 ) -> str:
     """One closed loop of ``scheme`` on ``twin`` with the estimators trained on ``model``."""
-    deps = (ident, *(trains[hp, b] for b in SCHEME_BANDS[scheme] if hp))
+    needs = scheme_bands(scheme, bands)
+    deps = (ident, *(trains[hp, b] for b in needs if hp))
+    table = {}
+    if scheme in TABLE_SCHEMES:  # the table's bands and edges are part of what the loop runs
+        table = {"bands": list(needs), "edges": [float(e) for e in bands.edges]}
     return g.add(
         "evaluate",
         {
@@ -859,6 +943,7 @@ def _add_evaluate(
             "seed": seed,
             "reference": ref,
             "measurement": EVALUATE_FORMAT,
+            **table,
         },
         deps,
         payload={"params": _ptable(twin), "model_params": _ptable(model)},
@@ -963,11 +1048,14 @@ def _data(task: Task, folder: Path, out: Path) -> dict[str, Any]:
     params = from_dict(task.payload["params"])
     plant, centre = files.load_identification(task_dir(out, task.deps[0]), params)
     i = task.inputs
+    band: str | Band = i["band"]
+    if "band_def" in i:
+        band = Band(**i["band_def"])  # Band.to_dict() and its index (band_task_inputs)
     ds = generate_dataset(
         params,
         plant,
         centre=centre,
-        band=i["band"],
+        band=band,
         n_runs=i["n_runs"],
         n_held_out=i["n_held_out"],
         duration=i["run_seconds"],
@@ -993,18 +1081,32 @@ def _weights_digest(model: Any) -> str:
     return h.hexdigest()
 
 
+def _with_frequency(ds: Any, runs: tuple[int, ...], threshold: float) -> np.ndarray:
+    """(x1, x2, f_ref) of a data set's runs: f_ref is the real-time detector's frequency of the
+    excitation command, the signal that plays the reference in open loop."""
+    from srm.control.multimodal import frequency_feature
+
+    base = ds.features(("x1", "x2"), runs)
+    f = np.stack(
+        [frequency_feature(ds.command[r], rate=ds.rate, threshold=threshold) for r in runs]
+    )
+    return np.concatenate([base, f[..., None]], axis=-1)
+
+
 def _train(task: Task, folder: Path, out: Path) -> dict[str, Any]:
     from srm.learn.dataset import load_dataset
     from srm.learn.estimator import EstimatorConfig, Normalisation, save_checkpoint
     from srm.learn.train import TrainConfig, evaluate, train_estimator
 
     i = task.inputs
-    bands = BANDS if i["band"] == "mixed" else (i["band"],)
+    pooled = i["band"] in ("mixed", "frequency_aware")  # one network on every dep's runs
     sets = [
-        load_dataset(task_dir(out, dep) / "data", band=band)
-        for dep, band in zip(task.deps, bands, strict=True)
+        load_dataset(task_dir(out, dep) / "data", band=None if pooled else i["band"])
+        for dep in task.deps
     ]
-    config = EstimatorConfig(hidden_size=i["hidden_units"])
+    aware = i["band"] == "frequency_aware"
+    features = ("x1", "x2", "f_ref") if aware else ("x1", "x2")
+    config = EstimatorConfig(features=features, hidden_size=i["hidden_units"])
     train_cfg = TrainConfig(
         epochs=i["epochs"],
         batch_size=i["batch_size"],
@@ -1015,7 +1117,13 @@ def _train(task: Task, folder: Path, out: Path) -> dict[str, Any]:
         device="cpu",
         threads=1,
     )
-    feats_train = np.concatenate([d.features(config.features, d.train_runs) for d in sets])
+
+    def feats_of(d: Any, runs: tuple[int, ...]) -> np.ndarray:
+        if not aware:
+            return d.features(config.features, runs)
+        return _with_frequency(d, runs, i["f_threshold"])
+
+    feats_train = np.concatenate([feats_of(d, d.train_runs) for d in sets])
     target = np.concatenate([d.z_star[list(d.train_runs)] for d in sets])
     if len(sets) == 1:
         norm = Normalisation.from_dict(sets[0].normalisation)
@@ -1033,7 +1141,7 @@ def _train(task: Task, folder: Path, out: Path) -> dict[str, Any]:
         train=train_cfg,
         progress=False,
     )
-    feats = np.concatenate([d.features(config.features, d.held_out) for d in sets])
+    feats = np.concatenate([feats_of(d, d.held_out) for d in sets])
     z_true = np.concatenate([d.z_true[list(d.held_out)] for d in sets])
     z_rel = np.concatenate([d.z_true_rel[list(d.held_out)] for d in sets])
     ds = sets[0]
@@ -1131,12 +1239,21 @@ def _evaluate(task: Task, folder: Path, out: Path) -> dict[str, Any]:
     model = from_dict(task.payload["model_params"])
     plant, centre = files.load_identification(task_dir(out, task.deps[0]), model)
     estimators: dict[str, Estimator] = {}
-    for band, dep in zip(SCHEME_BANDS[i["scheme"]], task.deps[1:], strict=True):
+    for band, dep in zip(i.get("bands", SCHEME_BANDS[i["scheme"]]), task.deps[1:], strict=True):
         ckpt = load_checkpoint(task_dir(out, dep) / "estimator.pt")
         estimators[band] = LearnedEstimator(StreamingEstimator(ckpt.model), name=band)
     reference = make_reference(i["reference"], twin.sensor.rate)
     result, _ = run_scheme(
-        twin, plant, i["scheme"], i["k_i"], reference, estimators, seed=i["seed"], centre=centre
+        twin,
+        plant,
+        i["scheme"],
+        i["k_i"],
+        reference,
+        estimators,
+        seed=i["seed"],
+        centre=centre,
+        bands=tuple(i.get("bands", ())),
+        edges=tuple(i.get("edges", ())),
     )
     metrics: dict[str, Any] = {
         "diverged": bool(result.diverged),

@@ -19,9 +19,11 @@ from typing import Any, cast
 
 import numpy as np
 from srm.control.baseline import BaselineController, BaselineGains
+from srm.control.classifier import W_L
 from srm.control.controller import TrackingController, make_controller
 from srm.control.estimators import Estimator, OracleEstimator
 from srm.control.loop import ClosedLoopResult, run_closed_loop
+from srm.control.multimodal import FrequencyAwareEstimator, multi_band_estimator
 from srm.control.plants import TwinPlant
 from srm.control.references import CombinedConfig, Reference, combined_reference
 from srm.experiments import files
@@ -91,6 +93,10 @@ VARIANTS: dict[str, str] = {
     "tau_true - hat R(x1) - hat D x2, read now (no delay)",
     "oracle_element": "hat z = the true hysteretic element's recoverable moment, "
     "z_true - z_c(true x1) (hysteresis only: no creep, no gain or model error)",
+    "multi_band": "one LSTM per band of a bands table, blended by (B1) over the real-time "
+    "detector's band (control.multimodal.multi_band_estimator, tau_b = 0.5 s)",
+    "frequency_aware": "one LSTM of the same size reading the real-time detector's frequency "
+    "f_ref beside x1, x2, trained on every band's data (control.multimodal)",
 }
 
 
@@ -109,23 +115,37 @@ def run_scheme(
     seed: int,
     plant_cls: type[TwinPlant] = TwinPlant,
     centre: BranchCentre | None = None,
+    bands: tuple[str, ...] = (),
+    edges: tuple[float, ...] = (),
 ) -> tuple[ClosedLoopResult, TwinPlant]:
     """One closed-loop run on a fresh twin; returns the result and the plant (for recordings).
 
     ``scheme``: one of control.controller.SCHEMES or of VARIANTS ("oracle_element" needs
-    ``centre``, the identification's BranchCentre; "mixed" an estimator of that name)."""
+    ``centre``, the identification's BranchCentre; "mixed" an estimator of that name;
+    "multi_band" one per name in ``bands``, a bands table's in order, with its ``edges`` (Hz);
+    "frequency_aware" an estimator of that name, its f_ref threshold ``edges[0]``)."""
     twin = Twin(params, seed=seed)
     plant = plant_cls(twin)
     gains = BaselineGains(k_I=k_i, sliding="lyapunov" if scheme == "baseline_lyapunov" else "paper")
     controller: TrackingController
-    if scheme in ("mixed", "oracle", "oracle_element"):
+    if scheme in ("mixed", "oracle", "oracle_element", "multi_band", "frequency_aware"):
         law = BaselineController(plant_model, gains, rate=reference.rate)
-        if scheme == "mixed":
-            if "mixed" not in estimators:
+        for name in bands if scheme == "multi_band" else (scheme,) if scheme in VARIANTS else ():
+            if name not in estimators and scheme in ("mixed", "multi_band", "frequency_aware"):
                 raise ValueError(
-                    f"scheme 'mixed' needs an estimator 'mixed'; given {sorted(estimators)}"
+                    f"scheme {scheme!r} needs an estimator {name!r}; given {sorted(estimators)}"
                 )
+        if scheme == "mixed":
             est: Estimator = estimators["mixed"]
+        elif scheme == "multi_band":
+            if len(edges) != len(bands) - 1:
+                raise ValueError(f"scheme 'multi_band': {len(bands)} bands need as many edges - 1")
+            est = multi_band_estimator([estimators[b] for b in bands], reference, edges=edges)
+        elif scheme == "frequency_aware":
+            net = estimators["frequency_aware"]
+            est = FrequencyAwareEstimator.from_reference(
+                getattr(net, "streaming", net), reference, threshold=edges[0] if edges else W_L
+            )
         elif scheme == "oracle":
             est = OracleEstimator(lambda: _residual(plant, plant_model))
         else:

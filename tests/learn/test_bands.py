@@ -33,7 +33,7 @@ def test_the_paper_bands_draw_exactly_the_default_excitations():
 
 def test_a_frequency_goes_to_the_band_whose_range_holds_it():
     bands = load_bands(MODELS_DIR / "bands_4.toml")
-    assert bands.names == ("steps", "sine_slow", "sine_mid", "sine_fast")
+    assert bands.names == ("low_omega", "sine_slow", "sine_mid", "sine_fast")
     f = np.array([0.0, 0.049, 0.05, 0.08, 0.1099, 0.11, 0.15, 0.167, 0.5])
     assert list(bands.band_of(f)) == [0, 0, 1, 1, 1, 2, 2, 3, 3]
     assert list(PAPER_BANDS.band_of(f)) == [0, 0, 0, 0, 0, 1, 1, 1, 1]
