@@ -8,6 +8,10 @@ centred on each sample (the reference is known in advance); "causal", the same S
 ending at each sample (footnote 1); "realtime", ``detect_modes``, causal and switching within
 about 0.8 s. The causal ones use only past reference samples at each sample, which is exactly what
 a real-time classifier would output.
+
+Beyond two modes: (B0)-(B2) blend N estimators, (B3) gives the band of a sample for a bands table
+(``srm.learn.bands``), ``multi_band_estimator`` blends N band networks by (B1) over it, and
+``FrequencyAwareEstimator`` is one network reading the detector's frequency instead.
 """
 
 from __future__ import annotations
