@@ -56,7 +56,8 @@ It is strictly causal (mu_k depends on r_0..r_k only) and switches within ~0.8 s
 high-band sine and ~0.6 s (the blend and the still confirmation) back to a held set point.
 ``detect_frequency`` returns f^_k where mu_k = HIGH and 0 elsewhere (the frequency an N-band
 table looks up). ``classification_delay(method="desa")`` measures it as the STFT is measured;
-``mislabel_rate`` and ``suite_mislabel_rates`` compare the three classifiers on references labelled by construction.
+``mislabel_rate`` and ``suite_mislabel_rates`` compare the three classifiers on references
+labelled by construction.
 """
 
 from __future__ import annotations
