@@ -45,6 +45,8 @@ ABLATIONS = (
     "multi_modal",
     "multi_modal_causal",
     "multi_modal_realtime",
+    "multi_band",
+    "frequency_aware",
     "oracle",
     "oracle_element",
     "baseline_lyapunov",
