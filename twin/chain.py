@@ -17,6 +17,8 @@ The chain, command to measurement:
    p_eff = p (1 + c p), ahead of the regulator lag: exact at steady state (the moment is
    gamma p (1 + c p)); in transients the lag acts on p_eff rather than on p. The controller side
    keeps the nominal gamma; only the plant's moment carries (1 + c p).
+   The 2-DoF twin's command (A_a, A_b) enters through ``command_to_pressures_2d`` (the least
+   group pressures whose moment it is) and then passes the same regulators (``regulate_2d``).
 3. **Transport delay**: the set point reaches the chamber ``regulator_dead_time + tubing_length
    / c_air`` after it is issued, c_air = 343 m/s, the speed of sound in air at 20 C (a pressure
    front travels down the tube at the speed of sound). The delay is rounded to whole physics
@@ -65,6 +67,53 @@ def transport_delay(params: SRMParams) -> float:
     """Command-to-chamber delay (s): regulator dead time + tubing length / speed of sound."""
     p = params.pneumatics
     return p.regulator_dead_time + p.tubing_length / SPEED_OF_SOUND
+
+
+def command_vector(command: object) -> np.ndarray:
+    """The 2-DoF command (A_a, A_b) (bar) as a new float (2,) array; ValueError for another shape
+    or a non-finite entry, TypeError for entries that are no real numbers (strings, booleans,
+    complex), each naming the value: ``np.asarray`` alone would broadcast or truncate them."""
+    allowed = "(A_a, A_b), the pressure commands (bar) about the bending axes a and b"
+    if isinstance(command, (str, bytes)):
+        raise TypeError(f"command = {command!r}: expected {allowed}, not a string")
+    try:
+        a = np.asarray(command)
+    except ValueError:  # a ragged sequence
+        raise ValueError(
+            f"command = {command!r}: not an array; expected shape (2,): {allowed}"
+        ) from None
+    if a.shape != (2,):
+        raise ValueError(f"command = {command!r}: shape {a.shape}, expected (2,): {allowed}")
+    if a.dtype.kind not in "iuf":
+        raise TypeError(f"command = {command!r}: dtype {a.dtype}, expected real numbers: {allowed}")
+    v = a.astype(float)
+    if not np.all(np.isfinite(v)):
+        raise ValueError(f"command = {command!r}: expected finite entries: {allowed}")
+    return v
+
+
+def command_to_pressures_2d(
+    command: object, *, pressure_max: float, projections: np.ndarray
+) -> tuple[np.ndarray, bool]:
+    """Group pressures (bar) for the 2-DoF command (A_a, A_b) (bar), and whether a regulator
+    saturated: the least pressures p >= 0 with projections @ p = (A_a, A_b), the moment gamma A.
+
+    ``projections``: the model's (2, 3) group projections e_g (the tendon coefficients on the a
+    and b hinges, ``srm.twin.reduction.Readout2D.projections``), in srm.twin.mjcf's chamber layout
+    e_0 = (1, 0), e_1 = (-1/2, s), e_2 = (-1/2, -s). They sum to 0, so p and p + c (1, 1, 1) make
+    the same moment: of these, the one with a group at 0 needs the least pressure in every group
+    (it saturates last). It is built from the particular solution (A_a, A_b / 2s, -A_b / 2s) less
+    its minimum, so with A_b = 0 it is the planar ``command_to_pressures`` exactly (A_a >= 0:
+    group 0 at A_a; else groups 1 and 2 at |A_a|). A command outside the reachable hexagon puts a
+    group above pressure_max: each regulator clips its own set point, as the hardware does (the
+    moment then turns towards the unsaturated groups), and the command counts as saturated.
+    """
+    a = command_vector(command)
+    half = a[1] / (2.0 * projections[1, 1])
+    q = np.array([a[0], half, -half])
+    pressures = (q - q.min()) + 0.0  # + 0.0: no -0.0 set points
+    saturated = bool(pressures.max() > pressure_max)
+    return np.minimum(pressures, pressure_max), saturated
 
 
 def _whole_steps(seconds: float, h: float) -> int:
@@ -121,6 +170,23 @@ class ChainConfig:
 
         ``last``: the last accepted set points (the dead band's memory), (3,)."""
         pressures, saturated = command_to_pressures(command, pressure_max=self.pressure_max)
+        accepted, plant = self.regulator(pressures, last)
+        return accepted, plant, saturated
+
+    def regulate_2d(
+        self, command: np.ndarray, last: np.ndarray, projections: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, bool]:
+        """``regulate`` for the 2-DoF command (A_a, A_b) (bar, ``command_to_pressures_2d`` over
+        the model's ``projections``): the same regulators after the allocation."""
+        pressures, saturated = command_to_pressures_2d(
+            command, pressure_max=self.pressure_max, projections=projections
+        )
+        accepted, plant = self.regulator(pressures, last)
+        return accepted, plant, saturated
+
+    def regulator(self, pressures: np.ndarray, last: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(accepted, plant) set points of the three regulators for the group pressures (bar):
+        quantisation, dead band (``last``: its memory), ballooning (module docstring, step 1-2)."""
         res = self.pressure_resolution
         if res > 0.0:
             q = np.round(pressures / res) * res
@@ -129,7 +195,7 @@ class ChainConfig:
             pressures = np.where(np.abs(pressures - last) < self.dead_band, last, pressures)
         c = self.ballooning
         plant = pressures * (1.0 + c * pressures) if c != 0.0 else pressures
-        return pressures, plant, saturated
+        return pressures, plant
 
 
 @dataclass(frozen=True)

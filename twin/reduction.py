@@ -9,24 +9,27 @@ They are the ground truth that identification is measured against; control never
 ``Reduction2D`` is the same for the twin bending in any plane (dof = 2): x1 = (theta_a, theta_b),
 the tip angles about the hinge axes a = -y and b = -z (the sums of each axis' hinge angles), J the
 (2N, 2) matrix of 1/N entries, M, C, D 2x2 and G, K, R, z 2-vectors (C the Christoffel matrix of
-the reduced M); ``srm.twin.sensors.tip_angles_from_frame`` is its sensor reading. It is not wired
-into ``Readout`` (which refuses a dof = 2 model) nor the Twin yet.
+the reduced M); ``srm.twin.sensors.tip_angles_from_frame`` is its sensor reading.
 
 ``Readout`` binds a compiled twin's addresses (hinge dofs, tip site, pressure actuators, gamma) and
 is the one place the measured and true 1-DoF quantities are read: x1 from the tip frame's x axis,
 the joint sums x1 and x2, z_true = J^T (restoring moments) and tau = gamma (projections @ lagged
 pressures). ``Twin``, ``BatchTwin`` and the dm_control ``Physics`` all read through it, so that
-their results agree bit for bit.
+their results agree bit for bit. ``Readout2D`` is the same for a dof = 2 model (``Twin2D`` reads
+through it), the quantities as 2-vectors over ``Reduction2D``; what reads alike in one plane and
+in two (the addresses, the lagged pressures, the element's moments) is their ``ReadoutBase``.
 """
 
 from __future__ import annotations
+
+from typing import Any
 
 import mujoco
 import numpy as np
 from srm.twin import hysteresis, names, plugin
 from srm.twin.mjcf import bend_dof_pairs, bend_dofs, model_dof
 from srm.twin.pneumatics import GROUP_PROJECTIONS
-from srm.twin.sensors import tip_angle_from_axis
+from srm.twin.sensors import tip_angle_from_axis, tip_angles_from_frame
 
 # rad/s: the tip rate at which Reduction2D reads the centrifugal/Coriolis moment (exactly quadratic
 # in the velocity, so scaled back by lam^2), where it dwarfs the gravity in qfrc_bias.
@@ -319,17 +322,15 @@ class Reduction2D:
         return r @ self.J
 
 
-class Readout:
-    """Named accessors over one compiled twin model (dm_control cartpole style).
+class ReadoutBase:
+    """The addresses every readout binds (hinge dofs, tip site, pressure actuators, keyframe) and
+    what reads alike in one plane and in two (the lagged pressures, the element's moments).
 
-    Every accessor takes the arrays of one ``MjData`` (``qpos`` of shape (nq,), ...) and returns a
-    float, or the arrays a ``mujoco.batch.Batch`` binds (``qpos`` of shape (nsim, nq), ...) and
-    returns an (nsim,) array. A batch is read row by row with the single-simulation arithmetic:
-    vectorised reductions (an axis-1 sum, np.arctan2) may differ in the last bit.
-
-    ``element`` is the hysteretic element whose restoring moments give z; ``advanced`` says its
-    state is already at the current angles (the native plugin advances it inside mj_step), else
-    z is read from a copy advanced to them (the Python element is at the last step's start).
+    ``dofs``: the element's joints' dof addresses, in its order (planar: bend_1 .. bend_N; 2-DoF:
+    the pairs a_1, b_1, a_2, ...); ``n`` their number. ``element`` is the hysteretic element whose
+    restoring moments give z; ``advanced`` says its state is already at the current angles (the
+    native plugin advances it inside mj_step), else z is read from a copy advanced to them (the
+    Python element is at the last step's start).
     """
 
     def __init__(
@@ -340,9 +341,8 @@ class Readout:
         element: hysteresis.HysteresisElement | None = None,
         advanced: bool = False,
     ) -> None:
-        self.reduction = Reduction(model, dofs)
-        self.dofs = self.reduction.dofs
-        self.n = self.reduction.n
+        self.dofs = np.asarray(dofs, dtype=int)
+        self.n = len(self.dofs)
         d0 = int(self.dofs[0])
         # A slice gives views (no copies) in the hot loop when the hinges are contiguous.
         contiguous = np.array_equal(self.dofs, np.arange(d0, d0 + self.n))
@@ -350,11 +350,70 @@ class Readout:
         self.tip = int(model.site(names.TIP_SITE).id)
         self.act_ids = np.array([model.actuator(names.group_actuator(g)).id for g in range(3)])
         self.act_adr = np.asarray(model.actuator_actadr[self.act_ids], dtype=int)
-        # N m/bar; read from the compiled model (the XML's digits), not recomputed.
-        self.gamma = float(model.actuator_gainprm[self.act_ids[0], 0])
         self.home = int(model.key("home").id)
         self.element = element
         self.advanced = advanced
+
+    @staticmethod
+    def _element(
+        model: mujoco.MjModel, declaration: plugin.Declaration, rows: np.ndarray | None
+    ) -> tuple[hysteresis.HysteresisElement, np.ndarray]:
+        """The declared element and its dofs; ``rows`` replaces its parameter rows (a batch's
+        per-simulation rows, (nsim, njoint, nparam))."""
+        element, dofs = hysteresis.from_declaration(declaration, model)
+        if rows is not None:
+            element = hysteresis.make_element(element.type_name, rows)
+        return element, dofs
+
+    # --- actuation --------------------------------------------------------------------------
+    def pressures(self, act: np.ndarray) -> np.ndarray:
+        """The three group pressures (bar) after the regulator lag (a copy), (3,) or (nsim, 3)."""
+        return act[..., self.act_adr]
+
+    # --- hysteresis -------------------------------------------------------------------------
+    def restoring(self, qpos: np.ndarray, hstate: np.ndarray | None) -> np.ndarray:
+        """The element's restoring moment per joint (N m) at the current angles, (n,) or (nsim, n).
+
+        The Python element's state is at the last step's starting angles, so a copy is advanced to
+        the current ones first (the native plugin's already is): both paths then agree.
+        """
+        if self.element is None:
+            return np.zeros((*qpos.shape[:-1], self.n))
+        assert hstate is not None  # an element always comes with its state
+        state = hstate
+        if not self.advanced:
+            state = state.copy()
+            self.element.advance(state, qpos[..., self.dofs])
+        return self.element.restoring_moment(state)
+
+    @staticmethod
+    def _rows(f, a: np.ndarray) -> Any:
+        if a.ndim == 1:
+            return f(a)
+        return np.array([f(row) for row in a])
+
+
+class Readout(ReadoutBase):
+    """Named accessors over one compiled planar twin model (dm_control cartpole style).
+
+    Every accessor takes the arrays of one ``MjData`` (``qpos`` of shape (nq,), ...) and returns a
+    float, or the arrays a ``mujoco.batch.Batch`` binds (``qpos`` of shape (nsim, nq), ...) and
+    returns an (nsim,) array. A batch is read row by row with the single-simulation arithmetic:
+    vectorised reductions (an axis-1 sum, np.arctan2) may differ in the last bit.
+    """
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        dofs: np.ndarray,
+        *,
+        element: hysteresis.HysteresisElement | None = None,
+        advanced: bool = False,
+    ) -> None:
+        super().__init__(model, dofs, element=element, advanced=advanced)
+        self.reduction = Reduction(model, self.dofs)
+        # N m/bar; read from the compiled model (the XML's digits), not recomputed.
+        self.gamma = float(model.actuator_gainprm[self.act_ids[0], 0])
 
     @classmethod
     def from_declaration(
@@ -371,14 +430,12 @@ class Readout:
         if model_dof(model) != 1:
             raise ValueError(
                 "the model bends about two axes per segment (built with dof = 2): the planar "
-                "reduction would read its 2N hinges as one chain; the 2-DoF reduction is not "
-                "built yet"
+                "reduction would read its 2N hinges as one chain; read it with Readout2D (the "
+                "twin: Twin2D)"
             )
         if declaration is None:
             return cls(model, bend_dofs(model), advanced=advanced)
-        element, dofs = hysteresis.from_declaration(declaration, model)
-        if rows is not None:
-            element = hysteresis.make_element(element.type_name, rows)
+        element, dofs = cls._element(model, declaration, rows)
         return cls(model, dofs, element=element, advanced=advanced)
 
     # --- measured: the tip frame ------------------------------------------------------------
@@ -402,10 +459,6 @@ class Readout:
         return self._rows(self.reduction.tip_rate, qvel)
 
     # --- actuation --------------------------------------------------------------------------
-    def pressures(self, act: np.ndarray) -> np.ndarray:
-        """The three group pressures (bar) after the regulator lag (a copy), (3,) or (nsim, 3)."""
-        return act[..., self.act_adr]
-
     def tau(self, act: np.ndarray, gamma: float | np.ndarray | None = None) -> float | np.ndarray:
         """tau = gamma (projections @ lagged pressures) (N m), eq. 1b's input.
 
@@ -421,27 +474,143 @@ class Readout:
         )
 
     # --- hysteresis -------------------------------------------------------------------------
-    def restoring(self, qpos: np.ndarray, hstate: np.ndarray | None) -> np.ndarray:
-        """The element's restoring moment per joint (N m) at the current angles, (N,) or (nsim, N).
-
-        The Python element's state is at the last step's starting angles, so a copy is advanced to
-        the current ones first (the native plugin's already is): both paths then agree.
-        """
-        if self.element is None:
-            return np.zeros((*qpos.shape[:-1], self.n))
-        assert hstate is not None  # an element always comes with its state
-        state = hstate
-        if not self.advanced:
-            state = state.copy()
-            self.element.advance(state, qpos[..., self.dofs])
-        return self.element.restoring_moment(state)
-
     def z_true(self, qpos: np.ndarray, hstate: np.ndarray | None) -> float | np.ndarray:
         """z_true = J^T (restoring moments) (N m), the hysteresis moment of eq. 1b."""
         return self._rows(self.reduction.hysteresis_moment, self.restoring(qpos, hstate))
 
-    @staticmethod
-    def _rows(f, a: np.ndarray) -> float | np.ndarray:
-        if a.ndim == 1:
-            return f(a)
-        return np.array([f(row) for row in a])
+
+def group_projections_2d(model: mujoco.MjModel, pairs: np.ndarray) -> np.ndarray:
+    """The (2, 3) projections e_g of a 2-DoF twin's chamber groups, read from the compiled model:
+    column g the coefficients of group g's tendon on the a and on the b hinges (the XML's digits:
+    b = +-0.866025 for groups 1, 2). ValueError if a group's coefficient varies along the rod."""
+    out = np.zeros((2, 3))
+    for g in range(3):
+        t = model.tendon(names.group_tendon(g)).id
+        coef = np.zeros(model.nv)  # 0 where the tendon leaves a hinge out (group 0 on b)
+        for w in range(model.tendon_adr[t], model.tendon_adr[t] + model.tendon_num[t]):
+            if model.wrap_type[w] != mujoco.mjtWrap.mjWRAP_JOINT:
+                raise ValueError(f"tendon {names.group_tendon(g)!r}: a fixed tendon expected")
+            coef[model.jnt_dofadr[model.wrap_objid[w]]] = model.wrap_prm[w]
+        for axis in range(2):
+            c = coef[pairs[:, axis]]
+            if np.any(c != c[0]):
+                raise ValueError(
+                    f"tendon {names.group_tendon(g)!r}: coefficients {c.tolist()} on the "
+                    f"{'ab'[axis]} hinges, expected one value along the rod (a pure bending moment)"
+                )
+            out[axis, g] = c[0]
+    return out
+
+
+class Readout2D(ReadoutBase):
+    """Named accessors over one compiled 2-DoF twin model (``dof = 2``): ``Readout`` about two axes.
+
+    x1 = (theta_a, theta_b) and x2 their rates, tau and z are (2,), or (nsim, 2) for a batch's
+    arrays (read row by row with the single-simulation arithmetic, as ``Readout``).
+
+    ``projections`` (2, 3): the group projections e_g as compiled (``group_projections_2d``);
+    tau = gamma (projections @ lagged pressures). ``gamma`` (2,): the moment about each axis per
+    bar of that axis' command (N m/bar), the actuators' gain on both axes: the rod is isotropic
+    and the allocation (``srm.twin.chain.command_to_pressures_2d``) solves projections @ p = A on
+    the model's own digits. ValueError for a planar model, actuators of unequal gains or
+    projections outside srm.twin.mjcf's chamber layout (which the allocation relies on).
+    """
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        dofs: np.ndarray | None = None,
+        *,
+        element: hysteresis.HysteresisElement | None = None,
+        advanced: bool = False,
+    ) -> None:
+        pairs = bend_dof_pairs(model)
+        dofs = pairs.ravel() if dofs is None else np.asarray(dofs, dtype=int)
+        if not np.array_equal(dofs, pairs.ravel()):
+            raise ValueError(
+                f"dofs = {dofs.tolist()}: expected the hinge pairs a_1, b_1, a_2, b_2, ... "
+                f"({pairs.ravel().tolist()}), the 2-D element's joint order"
+            )
+        super().__init__(model, dofs, element=element, advanced=advanced)
+        self.reduction = Reduction2D(model, pairs)
+        self.projections = group_projections_2d(model, pairs)
+        e = self.projections
+        layout = (
+            e[0, 0] == 1.0
+            and e[1, 0] == 0.0
+            and e[0, 1] == e[0, 2] == -0.5
+            and e[1, 1] == -e[1, 2] > 0.0
+        )
+        if not layout:
+            raise ValueError(
+                f"group projections {e.tolist()}: expected srm.twin.mjcf's chamber layout "
+                "[[1, -1/2, -1/2], [0, s, -s]] (groups at 0, 120, 240 degrees)"
+            )
+        gains = model.actuator_gainprm[self.act_ids, 0]
+        if np.any(gains != gains[0]):
+            raise ValueError(f"actuator gains {gains.tolist()} N m/bar: expected one gamma")
+        # N m/bar per axis; read from the compiled model (the XML's digits), not recomputed.
+        self.gamma = np.full(2, float(gains[0]))
+
+    @classmethod
+    def from_declaration(
+        cls,
+        model: mujoco.MjModel,
+        declaration: plugin.Declaration | None,
+        *,
+        advanced: bool = False,
+        rows: np.ndarray | None = None,
+    ) -> Readout2D:
+        """``Readout.from_declaration`` for a 2-DoF model (None: no element, the hinge pairs by
+        name); ValueError for a planar one."""
+        if model_dof(model) != 2:
+            raise ValueError(
+                "the model bends in one plane (built with dof = 1): read it with Readout (the "
+                "twin: Twin); Readout2D needs the hinge pairs of dof = 2"
+            )
+        if declaration is None:
+            return cls(model, advanced=advanced)
+        element, dofs = cls._element(model, declaration, rows)
+        return cls(model, dofs, element=element, advanced=advanced)
+
+    # --- measured: the tip frame ------------------------------------------------------------
+    def tip_angles(self, site_xmat: np.ndarray) -> np.ndarray:
+        """x1 = (theta_a, theta_b) (rad) as the EM sensor reads them from the tip frame
+        (``tip_angles_from_frame``), (2,) or (nsim, 2). ``site_xmat`` must be current."""
+        frame = site_xmat[..., self.tip, :]
+        if frame.ndim == 1:
+            return tip_angles_from_frame(frame)
+        return np.array([tip_angles_from_frame(row) for row in frame])
+
+    # --- true 2-DoF state -------------------------------------------------------------------
+    def joint_tip_angles(self, qpos: np.ndarray) -> np.ndarray:
+        """True x1 (rad): the sums of the hinge angles about a and about b."""
+        return self._rows(self.reduction.tip_angles, qpos)
+
+    def tip_rates(self, qvel: np.ndarray) -> np.ndarray:
+        """True x2 (rad/s): the sums of the hinge rates about a and about b."""
+        return self._rows(self.reduction.tip_rates, qvel)
+
+    # --- actuation --------------------------------------------------------------------------
+    def tau(self, act: np.ndarray, gamma: np.ndarray | None = None) -> np.ndarray:
+        """tau = gamma (projections @ lagged pressures) (N m), (2,) or (nsim, 2).
+
+        ``gamma`` (N m/bar): default the model's (2,); a batch of different models passes (nsim, 2).
+        """
+        g = self.gamma if gamma is None else np.asarray(gamma, dtype=float)
+        pressures = self.pressures(act)
+        if pressures.ndim == 1:
+            return g * self._moment(pressures)
+        gains = np.broadcast_to(g, (len(pressures), 2))
+        return np.array([gi * self._moment(p) for gi, p in zip(gains, pressures, strict=True)])
+
+    def _moment(self, p: np.ndarray) -> np.ndarray:
+        # Term by term, as MuJoCo sums the tendons' moments: a dot product may fuse a multiply
+        # and add, which leaves s p_1 - s p_2 (groups 1, 2 equal) ~1e-20 off 0 on b.
+        e = self.projections
+        return e[:, 0] * p[0] + e[:, 1] * p[1] + e[:, 2] * p[2]
+
+    # --- hysteresis -------------------------------------------------------------------------
+    def z_true(self, qpos: np.ndarray, hstate: np.ndarray | None) -> np.ndarray:
+        """z_true = J^T (restoring moments) (N m), (2,): the hysteresis moment about each axis."""
+        return self._rows(self.reduction.hysteresis_moment, self.restoring(qpos, hstate))

@@ -1,7 +1,8 @@
 """The EM tip sensor: x1 from the tip site's orientation, x2 by a causal filtered derivative.
 
 The planar twin reads one tip angle (``tip_angle_from_axis``); the 2-DoF twin (dof = 2) two, the
-tip frame's swing about the hinge axes a and b (``tip_angles_from_frame``).
+tip frame's swing about the hinge axes a and b (``tip_angles_from_frame``), each through its own
+channel (``EMSensor2D``: the planar ``EMSensor`` per axis, with its own noise stream).
 """
 
 from __future__ import annotations
@@ -19,6 +20,27 @@ class Measurement:
     t: float
     x1: float
     x2: float
+
+
+@dataclass(frozen=True)
+class Measurement2D:
+    """What the lab sees of the 2-DoF twin at one sample: time (s), the tip angles x1 = (theta_a,
+    theta_b) (rad) and their rates x2 (rad/s), read-only (2,) arrays (a frozen record)."""
+
+    t: float
+    x1: np.ndarray
+    x2: np.ndarray
+
+    def __eq__(self, other: object) -> bool:
+        """Bit for bit, as the planar ``Measurement``'s == (the generated one would compare the
+        arrays elementwise, which has no truth value)."""
+        if not isinstance(other, Measurement2D):
+            return NotImplemented
+        return (
+            self.t == other.t
+            and np.array_equal(self.x1, other.x1)
+            and np.array_equal(self.x2, other.x2)
+        )
 
 
 def tip_angle_from_axis(x_axis: np.ndarray) -> float:
@@ -131,3 +153,50 @@ class EMSensor:
 
     def set_state(self, state: tuple[float, float]) -> None:
         self.x1, self.x2 = state
+
+
+def _frozen(a: float, b: float) -> np.ndarray:
+    out = np.array([a, b])
+    out.flags.writeable = False
+    return out
+
+
+class EMSensor2D:
+    """The EM sensor on both axes of the 2-DoF twin: one ``EMSensor`` per axis (x1 its reading,
+    x2 its dirty derivative), each with its own noise stream, so that the a channel is the planar
+    sensor's arithmetic exactly and the b channel's noise is independent of it."""
+
+    def __init__(
+        self,
+        *,
+        rate: float,
+        noise: float,
+        cutoff: float,
+        rngs: tuple[np.random.Generator, np.random.Generator],
+    ) -> None:
+        self.axes = tuple(EMSensor(rate=rate, noise=noise, cutoff=cutoff, rng=r) for r in rngs)
+        self.period = self.axes[0].period
+
+    @property
+    def x1(self) -> np.ndarray:
+        return _frozen(self.axes[0].x1, self.axes[1].x1)
+
+    @property
+    def x2(self) -> np.ndarray:
+        return _frozen(self.axes[0].x2, self.axes[1].x2)
+
+    def reset(self, angles: np.ndarray) -> None:
+        for sensor, angle in zip(self.axes, angles, strict=True):
+            sensor.reset(float(angle))
+
+    def sample(self, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(x1, x2), read-only (2,) arrays, for the tip angles (theta_a, theta_b) (rad)."""
+        (a1, a2), (b1, b2) = (s.sample(float(x)) for s, x in zip(self.axes, angles, strict=True))
+        return _frozen(a1, b1), _frozen(a2, b2)
+
+    def get_state(self) -> tuple[tuple[float, float], ...]:
+        return tuple(s.get_state() for s in self.axes)
+
+    def set_state(self, state: tuple[tuple[float, float], ...]) -> None:
+        for sensor, part in zip(self.axes, state, strict=True):
+            sensor.set_state(part)

@@ -3,22 +3,28 @@
 ``Twin.step(A)`` holds the signed pressure command A (bar) for one sensor period (zero-order hold),
 runs the physics substeps, and samples the sensor. ``observe()`` is what a lab measures;
 ``truth()`` is what only a twin can know (z_true, the joint angles, the CC residual).
+
+``Twin2D`` is the twin bending in any plane (``srm.twin.mjcf``'s dof = 2): its command is the
+2-vector (A_a, A_b) (bar) about the hinge axes a and b, its measurement and truth the 2-vectors of
+``srm.twin.reduction.Readout2D``. Both run one stepping path (``_TwinBase``: the signal chain's
+schedule, the divergence check, save/restore), so the 2-DoF twin goes through the planar twin's
+lab chain and the planar twin's numbers stay what they were.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, cast
+from typing import Any, Protocol, cast
 
 import mujoco
 import numpy as np
 from srm.twin import plugin
-from srm.twin.chain import Chain, ChainConfig
+from srm.twin.chain import Chain, ChainConfig, command_vector
 from srm.twin.mjcf import compile_twin
 from srm.twin.params import SRMParams, load_params
-from srm.twin.reduction import Readout
-from srm.twin.sensors import EMSensor, Measurement
+from srm.twin.reduction import Readout, Readout2D, ReadoutBase
+from srm.twin.sensors import EMSensor, EMSensor2D, Measurement, Measurement2D
 
 _STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
 
@@ -51,6 +57,22 @@ class Truth:
     saturated: bool  # the last command exceeded the regulators' range
 
 
+@dataclass(frozen=True)
+class Truth2D:
+    """``Truth`` of the 2-DoF twin: the 1-DoF quantities as 2-vectors about the axes (a, b)."""
+
+    t: float  # s
+    x1: np.ndarray  # rad, true tip angles (theta_a, theta_b), the joint sums (2,)
+    x2: np.ndarray  # rad/s, their rates (2,)
+    z_true: np.ndarray  # N m, the element's z about each axis, J^T (restoring moments) (2,)
+    tau: np.ndarray  # N m, the actuation moment of the lagged pressures about each axis (2,)
+    qpos: np.ndarray  # rad, the hinge angles in pair order a_1, b_1, a_2, ... (2N,)
+    cc_residual: float  # rad, over both axes (srm.twin.reduction.Reduction2D.cc_residual)
+    pressures: np.ndarray  # bar, the three group pressures after the regulator lag
+    command_pressures: np.ndarray  # bar, the set points in force at the chambers
+    saturated: bool  # the last command put a group above the regulators' range
+
+
 def check_warnings(data: mujoco.MjData) -> list[str]:
     """Names of the MuJoCo warnings raised so far (Menagerie's model test treats them as errors)."""
     counts = data.warning.number  # one vectorised read; the names only when something is set
@@ -59,36 +81,57 @@ def check_warnings(data: mujoco.MjData) -> list[str]:
     return [mujoco.mjtWarning(i).name for i in np.flatnonzero(counts)]
 
 
-class Twin:
-    """A seeded twin of the SRM. Same parameters and seed -> the same trajectory, bit for bit."""
+class _Sensor(Protocol):
+    """What the stepping path needs of a sensor (``EMSensor``, ``EMSensor2D``)."""
+
+    def reset(self, angle: Any) -> None: ...
+    def get_state(self) -> Any: ...
+    def set_state(self, state: Any) -> None: ...
+
+
+class _TwinBase:
+    """The stepping path of ``Twin`` and ``Twin2D``: build, reset, the signal chain's period, the
+    divergence check and save/restore. A subclass binds its readout, sensor and command."""
+
+    readout: ReadoutBase
+    sensor: _Sensor
+    command: Any
+    rng: np.random.Generator  # the sensor's noise (axis a's, for the 2-DoF twin)
+    hstate: np.ndarray | None  # the element's state (natively a view of plugin_state)
+    saturated: bool
+    sample_index: int
+    _measurement: Any
 
     def __init__(
         self,
-        params: SRMParams | None = None,
-        seed: int = 0,
+        params: SRMParams | None,
+        seed: int,
         *,
-        xml: str | None = None,
-        native: bool | None = None,
+        xml: str | None,
+        native: bool | None,
+        dof: int = 1,
+        approximate_2d: bool = False,
     ) -> None:
-        """``xml``: MJCF text of the twin (default: built from params). ``native``: None uses the
-        ``srm.hysteresis`` engine plugin where it loads, else the Python element; True requires
-        the plugin, False forces the Python element (the readable reference)."""
         self.params = params if params is not None else load_params()
-        compiled = compile_twin(self.params, xml=xml, native=native)
+        if xml is None:
+            compiled = compile_twin(
+                self.params, native=native, dof=dof, approximate_2d=approximate_2d
+            )
+        else:  # the text is the model (compile_twin refuses approximate_2d beside it): the
+            # readout checks its dof
+            compiled = compile_twin(
+                self.params, xml=xml, native=native, approximate_2d=approximate_2d
+            )
         self.model = compiled.model
         self.native = compiled.native
         self.data = mujoco.MjData(self.model)
         # On the Python path the element runs beside MuJoCo; natively it only reads the plugin's
         # state for z_true.
-        self.readout = Readout.from_declaration(
-            self.model, compiled.declaration, advanced=self.native
-        )
+        self.readout = self._bind(self.model, compiled.declaration)
         self.element = self.readout.element
         self.dofs = self.readout.dofs
         self._sel = self.readout.sel
-        self.reduction = self.readout.reduction
         self._act_ids = self.readout.act_ids
-        self.gamma = self.readout.gamma  # N m/bar
         self.substeps = self.params.substeps
         self.period = 1.0 / self.params.sensor.rate
         self._home = self.readout.home
@@ -97,51 +140,37 @@ class Twin:
         self.chain = Chain(ChainConfig.from_params(self.params))
         self._act_adr = self.readout.act_adr
         self.seed = seed
-        self.reset()
 
-    # --- lifecycle --------------------------------------------------------------------------
-    def reset(self, seed: int | None = None) -> Measurement:
-        """Back to the clamped, straight, unpressurised rest with virgin hysteresis."""
-        if seed is not None:
-            self.seed = seed
-        self.rng = np.random.default_rng(self.seed)
+    def _bind(self, model: mujoco.MjModel, declaration: plugin.Declaration | None) -> ReadoutBase:
+        raise NotImplementedError
+
+    def _reset_physics(self) -> None:
+        """The clamped, straight, unpressurised rest with virgin hysteresis."""
         mujoco.mj_resetDataKeyframe(self.model, self.data, self._home)
         if self.native:
             plugin.reset_state(self.model, self.data)  # virgin, at the keyframe's angles
             # lives in plugin_state
-            self.hstate: np.ndarray | None = plugin.state_view(self.model, self.data)
+            self.hstate = plugin.state_view(self.model, self.data)
         elif self.element is not None:
             self.hstate = self.element.reset(self.data.qpos[self._sel])
         else:
             self.hstate = None
         mujoco.mj_forward(self.model, self.data)
-        s = self.params.sensor
-        self.sensor = EMSensor(
-            rate=s.rate, noise=s.angle_noise, cutoff=s.velocity_cutoff, rng=self.rng
-        )
-        rest = self._tip_angle()
+
+    def _reset_chain(self, rest: Any) -> None:
+        """The signal chain and the sensor at the rest reading, nothing in flight."""
         self.chain.reset(rest, np.zeros(3))
         self.sensor.reset(self._biased(rest))
         self.saturated = False
-        self.command = 0.0
         self.sample_index = 0
-        self._measurement = Measurement(0.0, self.sensor.x1, 0.0)
-        return self._measurement
 
     # --- stepping ---------------------------------------------------------------------------
-    def set_command(self, command: float) -> None:
-        """Issue a signed command A (bar) to the regulators; saturates like the hardware.
-
-        The set points pass the regulator's quantisation and dead band and the ballooning
-        nonlinearity (``srm.twin.chain``); without a transport delay they are in force at once,
-        else ``step`` applies them when they reach the chambers."""
-        cfg = self.chain.config
-        accepted, plant, self.saturated = cfg.regulate(command, self.chain.accepted)
+    def _issue(self, accepted: np.ndarray, plant: np.ndarray) -> None:
+        """Queue the regulated set points (in force at once without a transport delay)."""
         self.chain.accepted = accepted
         now = self.chain.issue(plant)
         if now is not None:
             self.data.ctrl[self._act_ids] = now
-        self.command = float(command)
 
     def physics_step(self) -> None:
         """One physics step: the element's advance and compute, then mujoco.mj_step (natively,
@@ -153,10 +182,9 @@ class Twin:
             )
         mujoco.mj_step(self.model, self.data)
 
-    def step(self, command: float) -> Measurement:
-        """Hold command A (bar) for one sensor period, then sample the sensor."""
-        last_good = self.get_state()
-        self.set_command(command)
+    def _period(self, last_good: dict[str, Any]) -> Any:
+        """Run one sensor period of the chain's schedule with the command issued; the reading
+        (delayed by the sensor's latency) for its sample."""
         chain = self.chain
         asymmetric = chain.config.asymmetric
         m, d, ids = self.model, self.data, self._act_ids
@@ -172,16 +200,14 @@ class Twin:
                 for _ in range(chunk.steps):
                     self.physics_step()
             if chunk.sample is not None:
-                chain.record(chunk.sample, self._tip_angle())
+                chain.record(chunk.sample, self._reading())
         if chunk.sample is None:
             # A latency reads the tip mid-period: bring the kinematics (site frames, what a
             # recording draws) to the sample instant, as a reading at its end does.
             mujoco.mj_kinematics(m, d)
         self._check(last_good)
         self.sample_index += 1
-        x1, x2 = self.sensor.sample(self._biased(chain.reading()))
-        self._measurement = Measurement(self.sample_index * self.period, x1, x2)
-        return self._measurement
+        return self._biased(chain.reading())
 
     def _check(self, last_good: dict[str, Any]) -> None:
         warnings = check_warnings(self.data)
@@ -204,37 +230,17 @@ class Twin:
                 last_good_state=last_good,
             )
 
-    def _biased(self, angle: float) -> float:
-        """The measured angle: the tip angle plus the sensor's constant bias (sensor.angle_bias)."""
+    def _biased(self, angle: Any) -> Any:
+        """The measured angle(s): the tip angle plus the sensor's constant bias
+        (sensor.angle_bias; on each axis of the 2-DoF twin)."""
         bias = self.chain.config.angle_bias
         return angle + bias if bias != 0.0 else angle
 
-    def _tip_angle(self) -> float:
-        # mj_step leaves the kinematics at the step's start; refresh them so the sensor reads the
-        # tip frame at the sample instant (the MJCF's framexaxis sensor reads the same frame).
-        mujoco.mj_kinematics(self.model, self.data)
-        return cast(float, self.readout.tip_angle(self.data.site_xmat))
+    def _reading(self) -> Any:
+        """The tip angle(s) the EM sensor reads now (the readout's, kinematics refreshed)."""
+        raise NotImplementedError
 
-    # --- what a lab sees, what only a twin knows ----------------------------------------------
-    def observe(self) -> Measurement:
-        return self._measurement
-
-    def truth(self) -> Truth:
-        d = self.data
-        r = self.readout
-        return Truth(
-            t=self.sample_index * self.period,
-            x1=cast(float, r.joint_tip_angle(d.qpos)),
-            x2=cast(float, r.tip_rate(d.qvel)),
-            z_true=cast(float, r.z_true(d.qpos, self.hstate)),
-            tau=cast(float, r.tau(d.act)),
-            qpos=d.qpos[self.dofs].copy(),
-            cc_residual=self.reduction.cc_residual(d.qpos),
-            pressures=r.pressures(d.act),
-            command_pressures=d.ctrl[self._act_ids].copy(),
-            saturated=self.saturated,
-        )
-
+    # --- what only a twin knows ---------------------------------------------------------------
     def hysteresis_restoring(self) -> np.ndarray:
         """The element's restoring moment per joint (N m) at the current joint angles."""
         return self.readout.restoring(self.data.qpos, self.hstate)
@@ -275,3 +281,208 @@ class Twin:
             self.chain.set_state(state["chain"])
         for w in self.data.warning:
             w.number = 0
+
+
+class Twin(_TwinBase):
+    """A seeded twin of the SRM. Same parameters and seed -> the same trajectory, bit for bit."""
+
+    readout: Readout
+    sensor: EMSensor
+    command: float
+
+    def __init__(
+        self,
+        params: SRMParams | None = None,
+        seed: int = 0,
+        *,
+        xml: str | None = None,
+        native: bool | None = None,
+    ) -> None:
+        """``xml``: MJCF text of the twin (default: built from params). ``native``: None uses the
+        ``srm.hysteresis`` engine plugin where it loads, else the Python element; True requires
+        the plugin, False forces the Python element (the readable reference)."""
+        super().__init__(params, seed, xml=xml, native=native)
+        self.reduction = self.readout.reduction
+        self.gamma = self.readout.gamma  # N m/bar
+        self.reset()
+
+    def _bind(self, model: mujoco.MjModel, declaration: plugin.Declaration | None) -> Readout:
+        return Readout.from_declaration(model, declaration, advanced=self.native)
+
+    # --- lifecycle --------------------------------------------------------------------------
+    def reset(self, seed: int | None = None) -> Measurement:
+        """Back to the clamped, straight, unpressurised rest with virgin hysteresis."""
+        if seed is not None:
+            self.seed = seed
+        self.rng = np.random.default_rng(self.seed)
+        self._reset_physics()
+        s = self.params.sensor
+        self.sensor = EMSensor(
+            rate=s.rate, noise=s.angle_noise, cutoff=s.velocity_cutoff, rng=self.rng
+        )
+        self._reset_chain(self._reading())
+        self.command = 0.0
+        self._measurement = Measurement(0.0, self.sensor.x1, 0.0)
+        return self._measurement
+
+    # --- stepping ---------------------------------------------------------------------------
+    def set_command(self, command: float) -> None:
+        """Issue a signed command A (bar) to the regulators; saturates like the hardware.
+
+        The set points pass the regulator's quantisation and dead band and the ballooning
+        nonlinearity (``srm.twin.chain``); without a transport delay they are in force at once,
+        else ``step`` applies them when they reach the chambers."""
+        accepted, plant, self.saturated = self.chain.config.regulate(command, self.chain.accepted)
+        self._issue(accepted, plant)
+        self.command = float(command)
+
+    def step(self, command: float) -> Measurement:
+        """Hold command A (bar) for one sensor period, then sample the sensor."""
+        last_good = self.get_state()
+        self.set_command(command)
+        x1, x2 = self.sensor.sample(self._period(last_good))
+        self._measurement = Measurement(self.sample_index * self.period, x1, x2)
+        return self._measurement
+
+    def _reading(self) -> float:
+        # mj_step leaves the kinematics at the step's start; refresh them so the sensor reads the
+        # tip frame at the sample instant (the MJCF's framexaxis sensor reads the same frame).
+        mujoco.mj_kinematics(self.model, self.data)
+        return cast(float, self.readout.tip_angle(self.data.site_xmat))
+
+    # --- what a lab sees, what only a twin knows ----------------------------------------------
+    def observe(self) -> Measurement:
+        return self._measurement
+
+    def truth(self) -> Truth:
+        d = self.data
+        r = self.readout
+        return Truth(
+            t=self.sample_index * self.period,
+            x1=cast(float, r.joint_tip_angle(d.qpos)),
+            x2=cast(float, r.tip_rate(d.qvel)),
+            z_true=cast(float, r.z_true(d.qpos, self.hstate)),
+            tau=cast(float, r.tau(d.act)),
+            qpos=d.qpos[self.dofs].copy(),
+            cc_residual=self.reduction.cc_residual(d.qpos),
+            pressures=r.pressures(d.act),
+            command_pressures=d.ctrl[self._act_ids].copy(),
+            saturated=self.saturated,
+        )
+
+
+class Twin2D(_TwinBase):
+    """A seeded twin bending in any plane (the dof = 2 model): ``Twin`` about two axes.
+
+    The command is (A_a, A_b) (bar), the pressure commands about the hinge axes a = -y (the
+    planar axis, in the plane of gravity) and b = -z: the chamber groups are set to the least
+    pressures whose moment is gamma (A_a, A_b) (``srm.twin.chain.command_to_pressures_2d``), and
+    from there each group's set point passes the planar twin's lab chain (saturation,
+    quantisation, dead band, ballooning, transport delay, asymmetric fill/exhaust lag). With
+    A_b = 0 these are the planar twin's set points exactly.
+
+    The EM sensor reads (theta_a, theta_b) from the tip frame (``tip_angles_from_frame``) with the
+    planar sensor's latency, bias, noise and filtered derivative on each axis; the noise streams
+    are independent and derived from the seed: axis a draws from ``default_rng(seed)`` (the planar
+    twin's stream: with A_b = 0 the a channel sees the planar twin's very draws), axis b from the
+    seed's first spawned child (``SeedSequence(seed, spawn_key=(0,))``).
+
+    ``approximate_2d``: take the lab's planar Bouc-Wen (n != 2, asymmetry b2..b6) as the isotropic
+    2-D element with n = 2 and no asymmetry (``srm.twin.mjcf.joint_params_2d``, which otherwise
+    refuses it; the lab's default parameters need it). ``xml``: MJCF text of a dof = 2 twin
+    (``build_xml(params, dof=2)``).
+    """
+
+    readout: Readout2D
+    sensor: EMSensor2D
+    command: np.ndarray
+
+    def __init__(
+        self,
+        params: SRMParams | None = None,
+        seed: int = 0,
+        *,
+        xml: str | None = None,
+        native: bool | None = None,
+        approximate_2d: bool = False,
+    ) -> None:
+        super().__init__(params, seed, xml=xml, native=native, dof=2, approximate_2d=approximate_2d)
+        self.reduction = self.readout.reduction
+        self.gamma = self.readout.gamma  # N m/bar per axis, (2,)
+        self.reset()
+
+    def _bind(self, model: mujoco.MjModel, declaration: plugin.Declaration | None) -> Readout2D:
+        return Readout2D.from_declaration(model, declaration, advanced=self.native)
+
+    # --- lifecycle --------------------------------------------------------------------------
+    def reset(self, seed: int | None = None) -> Measurement2D:
+        """Back to the clamped, straight, unpressurised rest with virgin hysteresis."""
+        if seed is not None:
+            self.seed = seed
+        self.rng = np.random.default_rng(self.seed)  # axis a: the planar twin's stream
+        self.rng_b = np.random.default_rng(np.random.SeedSequence(self.seed, spawn_key=(0,)))
+        self._reset_physics()
+        s = self.params.sensor
+        self.sensor = EMSensor2D(
+            rate=s.rate, noise=s.angle_noise, cutoff=s.velocity_cutoff, rngs=(self.rng, self.rng_b)
+        )
+        self._reset_chain(self._reading())
+        self.command = np.zeros(2)
+        self._measurement = Measurement2D(0.0, self.sensor.x1, self.sensor.x2)
+        return self._measurement
+
+    # --- stepping ---------------------------------------------------------------------------
+    def set_command(self, command: np.ndarray | tuple[float, float]) -> None:
+        """Issue the command (A_a, A_b) (bar) to the regulators; a group beyond their range
+        saturates like the hardware. ValueError or TypeError for anything but two finite reals."""
+        a = command_vector(command)
+        accepted, plant, self.saturated = self.chain.config.regulate_2d(
+            a, self.chain.accepted, self.readout.projections
+        )
+        self._issue(accepted, plant)
+        self.command = a
+
+    def step(self, command: np.ndarray | tuple[float, float]) -> Measurement2D:
+        """Hold the command (A_a, A_b) (bar) for one sensor period, then sample the sensor."""
+        last_good = self.get_state()
+        self.set_command(command)
+        x1, x2 = self.sensor.sample(self._period(last_good))
+        self._measurement = Measurement2D(self.sample_index * self.period, x1, x2)
+        return self._measurement
+
+    def _reading(self) -> np.ndarray:
+        mujoco.mj_kinematics(self.model, self.data)  # the tip frame at the sample instant
+        return self.readout.tip_angles(self.data.site_xmat)
+
+    # --- what a lab sees, what only a twin knows ----------------------------------------------
+    def observe(self) -> Measurement2D:
+        return self._measurement
+
+    def truth(self) -> Truth2D:
+        d = self.data
+        r = self.readout
+        return Truth2D(
+            t=self.sample_index * self.period,
+            x1=r.joint_tip_angles(d.qpos),
+            x2=r.tip_rates(d.qvel),
+            z_true=r.z_true(d.qpos, self.hstate),
+            tau=r.tau(d.act),
+            qpos=d.qpos[self.dofs].copy(),
+            cc_residual=self.reduction.cc_residual(d.qpos),
+            pressures=r.pressures(d.act),
+            command_pressures=d.ctrl[self._act_ids].copy(),
+            saturated=self.saturated,
+        )
+
+    # --- save / restore ---------------------------------------------------------------------
+    def get_state(self) -> dict[str, Any]:
+        """``Twin.get_state``, with the b axis' noise stream and a copy of the command."""
+        state = super().get_state()
+        state["command"] = self.command.copy()
+        state["rng_b"] = self.rng_b.bit_generator.state
+        return state
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        super().set_state(state)
+        self.command = np.array(state["command"], dtype=float)
+        self.rng_b.bit_generator.state = state["rng_b"]
