@@ -6,8 +6,17 @@ Per sample k: hat z_k from (x1_k, x2_k, tau_{k-1}), then tau_k by eq. 6 with tha
 from __future__ import annotations
 
 from collections.abc import Mapping
+from typing import Protocol, runtime_checkable
 
-from srm.control.baseline import BaselineController, BaselineGains, DynamicsModel
+import numpy as np
+from srm.control.baseline import (
+    BaselineController,
+    BaselineController2D,
+    BaselineGains,
+    DynamicsModel,
+    DynamicsModel2D,
+    PerAxisModel2D,
+)
 from srm.control.estimators import Estimator, ZeroEstimator
 from srm.control.multimodal import MultiModalEstimator
 from srm.control.references import Reference
@@ -77,3 +86,114 @@ def make_controller(
             need("low_omega"), need("high_omega"), reference, classifier=classifier
         )
     return TrackingController(base, z, name=scheme)
+
+
+# --- about two axes: the 2-DoF twin (srm.twin.twin.Twin2D) --------------------------------------
+SCHEMES_2D = ("baseline", "low_omega", "high_omega")  # multi_modal: no 2-D classifier yet
+
+
+@runtime_checkable
+class Estimator2D(Protocol):
+    """One sample (x1, x2, tau_prev), each (2,) about axes (a, b), -> hat z (2,) (N m), with its
+    own state; ``reset`` clears it. The 2-D ``Estimator``."""
+
+    name: str
+
+    def reset(self) -> None: ...
+
+    def step(self, x1: np.ndarray, x2: np.ndarray, tau: np.ndarray) -> np.ndarray: ...
+
+
+class ZeroEstimator2D:
+    """hat z = (0, 0): the baseline scheme (paper Section V) about both axes."""
+
+    name = "baseline"
+
+    def reset(self) -> None:
+        pass
+
+    def step(self, x1: np.ndarray, x2: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        return np.zeros(2)
+
+
+class PerAxisEstimator2D:
+    """Two planar estimators, one per axis: hat z_i = est_i.step(x1_i, x2_i, tau_i), i = a, b
+    (e.g. the planar LSTM on each axis: no coupling between the axes' hysteresis is modelled)."""
+
+    def __init__(self, a: Estimator, b: Estimator, *, name: str = "") -> None:
+        if a is b:
+            raise ValueError(
+                "PerAxisEstimator2D needs two estimator objects (each keeps its own state), got "
+                "the same one twice"
+            )
+        self.a, self.b = a, b
+        self.name = name or a.name
+
+    def reset(self) -> None:
+        self.a.reset()
+        self.b.reset()
+
+    def step(self, x1: np.ndarray, x2: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        return np.array(
+            [
+                self.a.step(float(x1[0]), float(x2[0]), float(tau[0])),
+                self.b.step(float(x1[1]), float(x2[1]), float(tau[1])),
+            ]
+        )
+
+
+class TrackingController2D:
+    """Eq. 6-7 about both axes (``BaselineController2D``) with hat z (2,) from an
+    ``Estimator2D``. Per sample k: hat z_k from (x1_k, x2_k, tau_{k-1}), then tau_k (2,)."""
+
+    def __init__(
+        self, baseline: BaselineController2D, estimator: Estimator2D, *, name: str = ""
+    ) -> None:
+        self.baseline = baseline
+        self.estimator = estimator
+        self.name = name or estimator.name
+        self.rate = baseline.rate
+        self.reset()
+
+    def reset(self) -> None:
+        self.baseline.reset()
+        self.estimator.reset()
+        self.z_hat = np.zeros(2)
+
+    def step(
+        self,
+        x1: np.ndarray,
+        x2: np.ndarray,
+        r1: np.ndarray,
+        r2: np.ndarray,
+        r3: np.ndarray,
+        tau_prev: np.ndarray,
+    ) -> np.ndarray:
+        """tau_k (2,) (N m) from sample k's measurement, reference and the previous applied
+        moments."""
+        z = np.asarray(self.estimator.step(x1, x2, tau_prev), dtype=float)
+        if z.shape != (2,):
+            raise ValueError(f"{self.estimator.name}: hat z must be (2,), got shape {z.shape}")
+        self.z_hat = z
+        return self.baseline.step(x1, x2, r1, r2, r3, z)
+
+
+def make_controller_2d(
+    scheme: str,
+    model: DynamicsModel2D | PerAxisModel2D,
+    *,
+    gains: BaselineGains | tuple[BaselineGains, BaselineGains] | None = None,
+    rate: float = 25.0,
+    estimators: Mapping[str, Estimator2D] | None = None,
+) -> TrackingController2D:
+    """One of SCHEMES_2D about both axes: "baseline" (hat z = 0) or "low_omega"/"high_omega"
+    with that 2-D estimator from ``estimators`` (e.g. a ``PerAxisEstimator2D``)."""
+    if scheme not in SCHEMES_2D:
+        raise ValueError(f"scheme must be one of {SCHEMES_2D} (2-D), got {scheme!r}")
+    base = BaselineController2D(model, gains, rate=rate)
+    if scheme == "baseline":
+        return TrackingController2D(base, ZeroEstimator2D(), name=scheme)
+    est = dict(estimators or {})
+    if scheme not in est:
+        raise ValueError(f"scheme {scheme!r} needs an estimator {scheme!r}; given {sorted(est)}")
+    return TrackingController2D(base, est[scheme], name=scheme)

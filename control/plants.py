@@ -213,3 +213,120 @@ class TwinPlant:
     def truth(self) -> tuple[float, float]:
         tr = self.twin.truth()  # type: ignore[attr-defined]
         return tr.x1, tr.z_true
+
+
+# --- about two axes: the 2-DoF twin (srm.twin.twin.Twin2D) --------------------------------------
+@dataclass(frozen=True)
+class Sample2D:
+    """One measurement of the 2-DoF plant: time (s), tip angles x1 = (theta_a, theta_b) (rad),
+    their rates x2 (rad/s), each (2,)."""
+
+    t: float
+    x1: np.ndarray
+    x2: np.ndarray
+
+
+class Plant2D(Protocol):
+    """What the 2-D loop drives: ``reset``/``step(tau (2,))`` -> measurement; truth for scoring
+    only. ``tau_limit`` (2,): |tau_i| each axis' actuator can apply (N m)."""
+
+    rate: float  # Hz, one step = one control period
+    tau_limit: np.ndarray  # N m, (2,)
+
+    def reset(self) -> Sample2D: ...
+    def step(self, tau: np.ndarray) -> Sample2D: ...
+    def truth(self) -> tuple[np.ndarray, np.ndarray]: ...  # (true x1 (2,) rad, true z (2,) N m)
+
+
+def _two_positive(name: str, value: object, unit: str) -> np.ndarray:
+    """A number (both axes) or two, each finite and > 0, as (2,)."""
+    v = np.asarray(value, dtype=float)
+    if v.ndim == 0:
+        v = np.full(2, float(v))
+    if v.shape != (2,) or not np.all(np.isfinite(v)) or not np.all(v > 0):
+        raise ValueError(
+            f"{name} must be a finite number > 0 {unit} or two of them (axes a, b), got {value!r}"
+        )
+    return v
+
+
+class TwinPlant2D:
+    """The 2-DoF twin (``Twin2D``) through its API: tau (2,) (N m) -> the command (A_a, A_b) =
+    (tau_a / gamma_a, tau_b / gamma_b) (bar), each axis clipped to +-command_limit as
+    ``TwinPlant`` clips the planar command (the box of eq. 3-4's [-2, 2] bar per axis; the twin's
+    groups then saturate where the allocation asks more than the regulators' range)."""
+
+    def __init__(
+        self, twin: object, *, command_limit: float | None = None, gamma: object | None = None
+    ) -> None:
+        """``command_limit`` (bar, both axes) defaults to params.pneumatics.command_limit.
+
+        ``gamma`` (N m/bar, a number or one per axis) is the lab's gain, as ``TwinPlant``'s: it
+        defaults to the twin's nominal gain per axis (``Twin2D.gamma``)."""
+        twin_gamma = getattr(twin, "gamma", None)
+        if twin_gamma is None or np.shape(twin_gamma) != (2,):
+            raise ValueError(
+                f"TwinPlant2D needs a 2-DoF twin (Twin2D, gamma per axis (2,)), got "
+                f"{type(twin).__name__} with gamma {twin_gamma!r}; a planar Twin: TwinPlant"
+            )
+        self.twin = twin
+        p = twin.params  # type: ignore[attr-defined]
+        self.rate = float(p.sensor.rate)
+        limit = p.pneumatics.command_limit if command_limit is None else float(command_limit)
+        if not limit > 0:
+            raise ValueError(f"command_limit must be > 0 bar, got {limit}")
+        self.command_limit = float(limit)
+        self.gamma = _two_positive("gamma", twin_gamma if gamma is None else gamma, "N m/bar")
+        self.tau_limit = self.gamma * limit
+        # the planar TwinPlant's arithmetic per axis, in Python floats
+        self._lim = (float(self.tau_limit[0]), float(self.tau_limit[1]))
+        self._gam = (float(self.gamma[0]), float(self.gamma[1]))
+
+    def reset(self) -> Sample2D:
+        m = self.twin.reset()  # type: ignore[attr-defined]
+        return Sample2D(m.t, m.x1, m.x2)
+
+    def command(self, tau: np.ndarray) -> np.ndarray:
+        """The command (A_a, A_b) (bar) for the moments tau (2,): clipped, divided by gamma."""
+        out = np.empty(2)
+        for i in (0, 1):
+            lim = self._lim[i]
+            out[i] = max(-lim, min(lim, float(tau[i]))) / self._gam[i]
+        return out
+
+    def step(self, tau: np.ndarray) -> Sample2D:
+        m = self.twin.step(self.command(tau))  # type: ignore[attr-defined]
+        return Sample2D(m.t, m.x1, m.x2)
+
+    def truth(self) -> tuple[np.ndarray, np.ndarray]:
+        tr = self.twin.truth()  # type: ignore[attr-defined]
+        return tr.x1, tr.z_true
+
+
+class PairPlant2D:
+    """Two planar plants (``Plant``) as the axes of an uncoupled 2-DoF plant: axis i is driven
+    with tau_i and measured as itself (e.g. two ``OneDofPlant``: eq. 1 per axis). The 2-D loop on
+    it runs each axis' planar loop."""
+
+    def __init__(self, a: Plant, b: Plant) -> None:
+        if a is b:
+            raise ValueError("PairPlant2D needs two plant objects (one state each), got one twice")
+        if not math.isclose(a.rate, b.rate):
+            raise ValueError(f"the axes' plants must share one rate, got {a.rate} and {b.rate} Hz")
+        self.a, self.b = a, b
+        self.rate = float(a.rate)
+        self.tau_limit = np.array([a.tau_limit, b.tau_limit], dtype=float)
+
+    @staticmethod
+    def _join(ma: Sample, mb: Sample) -> Sample2D:
+        return Sample2D(ma.t, np.array([ma.x1, mb.x1]), np.array([ma.x2, mb.x2]))
+
+    def reset(self) -> Sample2D:
+        return self._join(self.a.reset(), self.b.reset())
+
+    def step(self, tau: np.ndarray) -> Sample2D:
+        return self._join(self.a.step(float(tau[0])), self.b.step(float(tau[1])))
+
+    def truth(self) -> tuple[np.ndarray, np.ndarray]:
+        (xa, za), (xb, zb) = self.a.truth(), self.b.truth()
+        return np.array([xa, xb]), np.array([za, zb])

@@ -7,6 +7,10 @@ bounded; a raw step has none). Sines carry their exact derivatives; a sine that 
 faded in by the same quintic envelope so that r2 and r3 stay continuous. The combined test
 trajectory of the experiments (paper Fig. 6) is a step segment followed by a sine segment; its
 ``segments`` give the sample ranges over which the per-segment RMSEs of Tables II-III are taken.
+
+``Reference2D`` is the same for the tip angles (theta_a, theta_b) of the 2-DoF twin, (n, 2) arrays:
+circles, ellipses, the 1:2 figure eight, steps in rotating bending planes, and any planar reference
+lifted onto a fixed bending plane (``lift_reference``).
 """
 
 from __future__ import annotations
@@ -629,3 +633,345 @@ def blocks_reference(
         )
         prev = level
     return concatenate(*refs)
+
+
+# --- 2-D references: the tip angles (theta_a, theta_b) of the 2-DoF twin ------------------------
+# The 2-DoF twin (srm.twin.twin.Twin2D) bends in any plane; its x1 = (theta_a, theta_b) are the tip
+# angles about the hinge axes a (the planar axis, in the plane of gravity) and b. A reference in
+# tip-angle space is two planar ones side by side: r1, r2, r3 of shape (n, 2), column 0 about a,
+# column 1 about b, with the planar conventions (exact derivatives, quintic blends and fades, a
+# ``commanded`` reference without the fades that the RMSE is taken against).
+
+
+def _axes_array(owner: str, name: str, value: object) -> np.ndarray:
+    a = np.array(value, dtype=float)  # a private copy
+    if a.ndim != 2 or a.shape[1] != 2 or a.shape[0] == 0:
+        raise ValueError(f"{owner}.{name} must be a non-empty (n, 2) array, got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{owner}.{name} must be finite")
+    a.flags.writeable = False
+    return a
+
+
+def _direction(name: str, plane: float) -> np.ndarray:
+    """(cos phi, sin phi): the unit vector of the bending plane at angle phi (rad) from axis a."""
+    phi = _finite(name, plane)
+    return np.array([math.cos(phi), math.sin(phi)])
+
+
+def _point(name: str, value: object) -> np.ndarray:
+    """Two finite angles (rad), (2,)."""
+    try:
+        p = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        p = np.array([np.nan])
+    if p.shape != (2,) or not np.all(np.isfinite(p)):
+        raise ValueError(f"{name} must be two finite angles (theta_a, theta_b) rad, got {value!r}")
+    return p
+
+
+def _rotation(angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s], [s, c]])
+
+
+@dataclass(frozen=True)
+class Reference2D:
+    """r1 (rad), r2 (rad/s), r3 (rad/s^2) of the tip angles (theta_a, theta_b) at t_k = k / rate;
+    arrays of shape (n, 2), column 0 about axis a, column 1 about axis b (paper Assumption 2 per
+    axis). ``commanded``: the reference as commanded (raw steps, curves without their fade-in),
+    what the RMSE is taken against; None: r1 itself."""
+
+    rate: float  # Hz, the control rate the reference is sampled at
+    r1: np.ndarray  # rad, (n, 2)
+    r2: np.ndarray  # rad/s, (n, 2)
+    r3: np.ndarray  # rad/s^2, (n, 2)
+    segments: tuple[Segment, ...] = field(default=())
+    commanded: np.ndarray | None = None  # rad, (n, 2)
+    name: str = ""
+
+    def __post_init__(self) -> None:
+        _positive("Reference2D.rate", self.rate)
+        if not isinstance(self.name, str):
+            raise ValueError(f"Reference2D.name must be a string, got {self.name!r}")
+        arrays = {k: _axes_array("Reference2D", k, getattr(self, k)) for k in ("r1", "r2", "r3")}
+        if not arrays["r1"].shape == arrays["r2"].shape == arrays["r3"].shape:
+            raise ValueError(
+                "Reference2D r1, r2, r3 must share one shape, got "
+                f"{arrays['r1'].shape}, {arrays['r2'].shape}, {arrays['r3'].shape}"
+            )
+        if self.commanded is None:
+            arrays["commanded"] = arrays["r1"]
+        else:
+            c = _axes_array("Reference2D", "commanded", self.commanded)
+            if c.shape != arrays["r1"].shape:
+                raise ValueError(
+                    f"Reference2D.commanded must have shape {arrays['r1'].shape}, got {c.shape}"
+                )
+            arrays["commanded"] = c
+        for key, a in arrays.items():
+            object.__setattr__(self, key, a)
+        n = arrays["r1"].shape[0]
+        for seg in self.segments:
+            if seg.stop > n:
+                raise ValueError(f"segment {seg.name!r} ends at {seg.stop} > {n} samples")
+        object.__setattr__(self, "segments", tuple(self.segments))
+
+    @classmethod
+    def from_axes(cls, a: Reference, b: Reference, *, name: str = "") -> Reference2D:
+        """Two planar references side by side: ``a`` about axis a, ``b`` about axis b (same rate
+        and length); the segments are ``a``'s."""
+        if a.rate != b.rate or a.n != b.n:
+            raise ValueError(
+                f"the axes' references must share rate and length, got {a.rate} Hz x {a.n} and "
+                f"{b.rate} Hz x {b.n}"
+            )
+        return cls(
+            a.rate,
+            np.stack([a.r1, b.r1], axis=1),
+            np.stack([a.r2, b.r2], axis=1),
+            np.stack([a.r3, b.r3], axis=1),
+            a.segments,
+            commanded=np.stack([cast(np.ndarray, a.commanded), cast(np.ndarray, b.commanded)], 1),
+            name=name,
+        )
+
+    @property
+    def n(self) -> int:
+        """Number of samples."""
+        return self.r1.shape[0]
+
+    @property
+    def dt(self) -> float:
+        """Sample period (s)."""
+        return 1.0 / self.rate
+
+    @property
+    def t(self) -> np.ndarray:
+        """Sample times (s), shape (n,)."""
+        return np.arange(self.n) / self.rate
+
+    @property
+    def duration(self) -> float:
+        return self.n / self.rate
+
+    def axis(self, i: int) -> Reference:
+        """The planar reference of one axis (0: a, 1: b), with this reference's segments."""
+        if i not in (0, 1):
+            raise ValueError(f"axis must be 0 (a) or 1 (b), got {i!r}")
+        return Reference(
+            self.rate,
+            self.r1[:, i],
+            self.r2[:, i],
+            self.r3[:, i],
+            self.segments,
+            commanded=cast(np.ndarray, self.commanded)[:, i],
+        )
+
+    def segment(self, name: str) -> slice:
+        """The sample range of the one segment with that name (several: use ``mask``)."""
+        return self.axis(0).segment(name)
+
+    def mask(self, name: str | None = None) -> np.ndarray:
+        """Boolean (n,) mask of every segment with that name (None/"all": every sample)."""
+        return segment_mask(self.segments, self.n, name)
+
+    def rmse(
+        self,
+        x1: np.ndarray,
+        segment: str | None = None,
+        *,
+        commanded: bool = True,
+        axis: int | None = None,
+    ) -> float:
+        """RMSE (rad) of x1 (n, 2) against the commanded reference (``commanded=False``: the
+        smoothed r1) over the whole reference or all segments of one name. ``axis`` None: the
+        tip-angle distance sqrt(mean |x1 - r|^2) (|.| the 2-norm); 0 or 1: that axis alone."""
+        x1 = np.asarray(x1, dtype=float)
+        if x1.shape != self.r1.shape:
+            raise ValueError(f"x1 must have shape {self.r1.shape}, got {x1.shape}")
+        if axis not in (None, 0, 1):
+            raise ValueError(f"axis must be None (the 2-norm), 0 (a) or 1 (b), got {axis!r}")
+        sel = self.mask(segment)
+        target = cast(np.ndarray, self.commanded) if commanded else self.r1
+        e = x1[sel] - target[sel]
+        sq = np.sum(e**2, axis=1) if axis is None else e[:, axis] ** 2
+        return float(np.sqrt(np.mean(sq)))
+
+
+def lift_reference(reference: Reference, plane: float = 0.0, *, name: str = "") -> Reference2D:
+    """A planar reference along the fixed bending plane at angle ``plane`` (rad) from axis a:
+    r_k (cos phi, sin phi) for r1, r2, r3 and the command. At phi = 0 axis a carries the planar
+    reference bit for bit (cos 0 = 1, sin 0 = 0 exactly) and axis b zero."""
+    u = _direction("plane", plane)
+    return Reference2D(
+        reference.rate,
+        np.outer(reference.r1, u),
+        np.outer(reference.r2, u),
+        np.outer(reference.r3, u),
+        reference.segments,
+        commanded=np.outer(cast(np.ndarray, reference.commanded), u),
+        name=name,
+    )
+
+
+def ellipse_reference(
+    semi_a: float,
+    semi_b: float,
+    frequency: float,
+    *,
+    duration: float,
+    rate: float = DEFAULT_RATE,
+    tilt: float = 0.0,
+    center: tuple[float, float] = (0.0, 0.0),
+    phase: float = 0.0,
+    fade_in: float = DEFAULT_BLEND,
+    fade_out: float = 0.0,
+    name: str = "ellipse",
+) -> Reference2D:
+    """r1 = c + w(t) Rot(tilt) (A cos(psi), B sin(psi)), psi = 2 pi f t + phase, exact r2, r3.
+
+    A = ``semi_a``, B = ``semi_b`` (rad; a negative B runs the ellipse clockwise, from a towards
+    -b), c = ``center``; w is the planar sines' quintic envelope b(t / fade_in) b((T - t) /
+    fade_out) (a zero fade: none), so the ellipse grows from rest at c (r1 = c, r2 = r3 = 0 at
+    t = 0) over ``fade_in`` s. The command is the un-faded ellipse (as the planar sines': the fade
+    is the controller's): at t = 0 it jumps from c to the ellipse like a raw step.
+    """
+    rate = _positive("rate", rate)
+    frequency = _below_nyquist("frequency", frequency, rate)
+    semi_a, semi_b = _finite("semi_a", semi_a), _finite("semi_b", semi_b)
+    if semi_a == 0.0 and semi_b == 0.0:
+        raise ValueError("semi_a and semi_b must not both be 0 rad (an ellipse of one point)")
+    rot = _rotation(_finite("tilt", tilt))
+    phase = _finite("phase", phase)
+    c = _point("center", center)
+    n = _samples(duration, rate)
+    t = np.arange(n) / rate
+    w0 = 2.0 * math.pi * frequency
+    cs, sn = np.cos(w0 * t + phase), np.sin(w0 * t + phase)
+    # the curve in its own axes, then turned by the tilt: x, x', x'' (n, 2)
+    x = np.stack([semi_a * cs, semi_b * sn], axis=1) @ rot.T
+    dx = np.stack([-semi_a * w0 * sn, semi_b * w0 * cs], axis=1) @ rot.T
+    ddx = -(w0**2) * x
+    w, dw, ddw = _envelope(
+        t, _nonnegative("fade_in", fade_in), _nonnegative("fade_out", fade_out), n / rate
+    )
+    r1, r2, r3 = _modulate((x, dx, ddx), (w[:, None], dw[:, None], ddw[:, None]))
+    return Reference2D(rate, c + r1, r2, r3, (Segment(name, 0, n),), commanded=c + x, name=name)
+
+
+def circle_reference(
+    radius: float,
+    frequency: float,
+    *,
+    duration: float,
+    rate: float = DEFAULT_RATE,
+    center: tuple[float, float] = (0.0, 0.0),
+    phase: float = 0.0,
+    clockwise: bool = False,
+    fade_in: float = DEFAULT_BLEND,
+    fade_out: float = 0.0,
+    name: str = "circle",
+) -> Reference2D:
+    """The tip-angle circle theta_a = R w cos(psi), theta_b = R w sin(psi) (``clockwise``: -R w
+    sin), psi = 2 pi f t + phase, about ``center``: the bending angle |theta| = R w, the bending
+    plane turning at f. Faded in from rest over ``fade_in`` s by the planar sines' quintic
+    envelope w (``ellipse_reference`` with A = B = R); the command is the un-faded circle."""
+    radius = _positive("radius", radius)
+    return ellipse_reference(
+        radius,
+        -radius if clockwise else radius,
+        frequency,
+        duration=duration,
+        rate=rate,
+        center=center,
+        phase=phase,
+        fade_in=fade_in,
+        fade_out=fade_out,
+        name=name,
+    )
+
+
+def figure_eight_reference(
+    amplitude_a: float,
+    amplitude_b: float,
+    frequency: float,
+    *,
+    duration: float,
+    rate: float = DEFAULT_RATE,
+    tilt: float = 0.0,
+    fade_in: float = DEFAULT_BLEND,
+    fade_out: float = 0.0,
+    name: str = "figure_eight",
+) -> Reference2D:
+    """The 1:2 Lissajous figure eight r1 = w(t) Rot(tilt) (A sin(psi), B sin(2 psi)), psi =
+    2 pi f t, exact r2, r3: f along the (tilted) a axis, 2 f across it (2 f < rate / 2). It
+    starts at the origin, as does its command (the un-faded curve), so the fade-in (the planar
+    sines' quintic envelope) only smooths the start's rate."""
+    rate = _positive("rate", rate)
+    frequency = _below_nyquist("frequency", frequency, rate)
+    _below_nyquist("2 x frequency (axis b of the figure eight)", 2.0 * frequency, rate)
+    amplitude_a = _finite("amplitude_a", amplitude_a)
+    amplitude_b = _finite("amplitude_b", amplitude_b)
+    rot = _rotation(_finite("tilt", tilt))
+    n = _samples(duration, rate)
+    t = np.arange(n) / rate
+    w0 = 2.0 * math.pi * frequency
+    s1, c1 = np.sin(w0 * t), np.cos(w0 * t)
+    s2, c2 = np.sin(2.0 * w0 * t), np.cos(2.0 * w0 * t)
+    a, b = amplitude_a, amplitude_b
+    x = np.stack([a * s1, b * s2], axis=1) @ rot.T
+    dx = np.stack([a * w0 * c1, 2.0 * b * w0 * c2], axis=1) @ rot.T
+    ddx = np.stack([-a * w0**2 * s1, -4.0 * b * w0**2 * s2], axis=1) @ rot.T
+    w, dw, ddw = _envelope(
+        t, _nonnegative("fade_in", fade_in), _nonnegative("fade_out", fade_out), n / rate
+    )
+    r1, r2, r3 = _modulate((x, dx, ddx), (w[:, None], dw[:, None], ddw[:, None]))
+    return Reference2D(rate, r1, r2, r3, (Segment(name, 0, n),), commanded=x, name=name)
+
+
+def rotating_steps_reference(
+    levels: Sequence[float],
+    planes: Sequence[float],
+    *,
+    dwell: float | Sequence[float],
+    rate: float = DEFAULT_RATE,
+    blend: float = DEFAULT_BLEND,
+    initial: tuple[float, float] = (0.0, 0.0),
+    name: str = "step",
+) -> Reference2D:
+    """Set points p_i = levels[i] (cos planes[i], sin planes[i]) (bending angle ``levels[i]`` rad
+    in the plane at ``planes[i]`` rad from axis a), held ``dwell`` s each, joined by the planar
+    steps' quintic blend: r1 = p_{i-1} + (p_i - p_{i-1}) b((t - t_i) / blend), a straight line in
+    tip-angle space. Each axis is ``step_reference`` of its components, the command the raw
+    steps."""
+    levels = [float(v) for v in levels]
+    if not levels or not all(math.isfinite(v) for v in levels):
+        raise ValueError(f"levels must be a non-empty sequence of finite angles, got {levels!r}")
+    if np.ndim(planes) != 1 or len(planes) != len(levels):
+        raise ValueError(
+            f"planes must give one plane angle (rad) per level ({len(levels)}), got {planes!r}"
+        )
+    dirs = [_direction(f"planes[{i}]", p) for i, p in enumerate(planes)]
+    start = _point("initial", initial).tolist()
+    axes = [
+        step_reference(
+            [lv * d[i] for lv, d in zip(levels, dirs, strict=True)],
+            dwell=dwell,
+            rate=rate,
+            blend=blend,
+            initial=start[i],
+            name=name,
+        )
+        for i in (0, 1)
+    ]
+    return Reference2D.from_axes(axes[0], axes[1], name=name)
+
+
+def concatenate_2d(*refs: Reference2D) -> Reference2D:
+    """``concatenate`` for 2-D references: end to end (same rate), segments shifted, equal names
+    merged if adjacent; the name is the first's."""
+    if not refs:
+        raise ValueError("concatenate_2d needs at least one reference")
+    joined = [concatenate(*(r.axis(i) for r in refs)) for i in (0, 1)]
+    return Reference2D.from_axes(joined[0], joined[1], name=refs[0].name)
