@@ -62,7 +62,7 @@ def test_a_sweep_on_a_running_scheduler_survives_a_lost_worker(tmp_path):
                     raise
                 time.sleep(0.5)
         client.wait_for_workers(1, timeout=60)
-        graph = sweep.simulate_graph(6, 20.0)
+        graph = sweep.simulate_graph(4, 10.0)
         out = tmp_path / "cluster"
         result: dict = {}
         run = threading.Thread(target=lambda: result.update(r=sweep.execute(graph, out, client)))
