@@ -2,12 +2,14 @@
 
 Both return the signed pressure command A in bar, one value per sample; the actuation moment is
 tau = gamma A (gamma in N m/bar, ``Twin.gamma``). Every random draw comes from the ``rng`` given.
+``excitation_2d`` lifts them onto the 2-DoF command (A_a, A_b): per axis, or in rotating planes.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -138,3 +140,64 @@ def sine_excitation(
 
 
 EXCITATIONS = {"step": step_excitation, "sine": sine_excitation}
+
+
+# ---------------------------------------------------------------------------------------------
+# 2-DoF excitation: the command (A_a, A_b) (bar) of ``srm.twin.twin.Twin2D``
+
+EXCITATION_KINDS_2D = ("per_axis", "rotating_plane")
+_SIGNALS = ("step", "sine")
+
+
+def _planar(
+    signal: str, n: int, rate: float, rng: np.random.Generator, options: dict[str, Any]
+) -> np.ndarray:
+    if signal == "step":
+        return step_excitation(n, rate=rate, rng=rng, **options)
+    return sine_excitation(n, rate=rate, rng=rng, **options)
+
+
+def excitation_2d(
+    kind: str,
+    n: int,
+    *,
+    rate: float,
+    rng: np.random.Generator,
+    signal: str = "step",
+    **options: Any,
+) -> np.ndarray:
+    """The 2-DoF open-loop command (A_a, A_b) (bar), shape (n, 2), from eq. 3 (``signal`` "step")
+    or eq. 4 ("sine"); ``options`` are that planar function's (amplitude, p_update, dwell or
+    amplitude, freq_range). ``rng`` is split into two independent streams (``rng.spawn(2)``).
+
+    "per_axis": eq. 3 / eq. 4 on each axis, axis a from the first stream, axis b from the second:
+    each column is the planar signal of its stream, so |A_i| <= amplitude (a square).
+
+    "rotating_plane": planar excitation in a bending plane that turns. The magnitude A(t) is the
+    planar signal of the first stream (signed); the plane's angle psi ~ U[0, pi) (the sign of A
+    covers the other half turn, so the direction of A (cos psi, sin psi) is uniform on the circle)
+    is drawn from the second stream, once per segment of A: at k = 0 and at every redraw of the
+    amplitude (eq. 3: each change of A0, found from the signal, a redraw to the very same double
+    being a null event; eq. 4: each half period, where A = 0, so the command stays continuous).
+    |A| <= amplitude (a disc).
+    """
+    if kind not in EXCITATION_KINDS_2D:
+        raise ValueError(f"kind must be one of {EXCITATION_KINDS_2D}, got {kind!r}")
+    if signal not in _SIGNALS:
+        raise ValueError(f"signal must be one of {_SIGNALS} (eq. 3, eq. 4), got {signal!r}")
+    first, second = rng.spawn(2)
+    if kind == "per_axis":
+        a = _planar(signal, n, rate, first, options)
+        b = _planar(signal, n, rate, second, options)
+        return np.stack([a, b], axis=-1)
+    if signal == "step":
+        magnitude = step_excitation(n, rate=rate, rng=first, **options)
+        segment = np.concatenate([[0], np.cumsum(np.diff(magnitude) != 0)])
+    else:
+        _check_common(n, rate, options.get("amplitude", 2.0))
+        t = np.arange(n) / rate
+        segments = sine_segments(t[-1], rng=first, **options)
+        magnitude = segments(t)
+        segment = np.searchsorted(segments.start, t, side="right") - 1
+    psi = second.uniform(0.0, math.pi, int(segment[-1]) + 1)[segment]
+    return magnitude[:, None] * np.stack([np.cos(psi), np.sin(psi)], axis=-1)

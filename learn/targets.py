@@ -4,6 +4,7 @@ z* = tau - hat M(x1) hat x2' - hat C(x1, x2) x2 - hat D x2 - hat R(x1) (paper eq
 the non-causal moving-average derivative of III.B. ``BranchCentre`` is the part of the twin's
 hysteresis moment that a static identification puts into hat R, so z_true - z_c(x1) is what z*
 and an estimator can recover; the twin alone knows it, and it only scores.
+``reconstruct_hysteresis_2d`` is eq. 5 in vector form for the 2-DoF twin (hat M a 2 x 2 matrix).
 """
 
 from __future__ import annotations
@@ -99,6 +100,65 @@ def reconstruct_hysteresis(
     if form == "filtered":
         rest = window_mean(rest, window=window)
     return rest - plant.M(x1) * acc
+
+
+class Plant2D(Protocol):
+    """What eq. 5 in vector form needs (an identified ``srm.sysid.plant2d.PlantModel2D``): hat M(x1)
+    (..., 2, 2), hat D (2, 2), hat R(x1) (..., 2). A plant may also have hat C(x1, x2) (..., 2, 2),
+    with hat C x2 the centrifugal moment; ``PlantModel2D`` does not (not identified in 2-D)."""
+
+    def M(self, x1: np.ndarray) -> np.ndarray: ...
+    @property
+    def D(self) -> np.ndarray: ...
+    def R(self, x1: np.ndarray) -> np.ndarray: ...
+
+
+def _matvec(a: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """a (..., 2, 2) or (2, 2) times v (..., 2) -> (..., 2)."""
+    return (np.asarray(a, dtype=float) @ v[..., None])[..., 0]
+
+
+def _along_time(f: Any, x: np.ndarray, **kwargs: Any) -> np.ndarray:
+    """``f`` of a planar signal along the time axis of x (..., samples, 2), each axis alone."""
+    return np.moveaxis(f(np.moveaxis(x, -1, -2), **kwargs), -2, -1)
+
+
+def reconstruct_hysteresis_2d(
+    x1: np.ndarray,
+    x2: np.ndarray,
+    tau: np.ndarray,
+    plant: Plant2D,
+    *,
+    rate: float,
+    window: int = MA_WINDOW,
+    form: str = "paper",
+) -> np.ndarray:
+    """Eq. 5 in vector form (N m): z* = tau - hat M(x1) hat x2' [- hat C(x1, x2) x2] - hat D x2
+    - hat R(x1), arrays (..., samples, 2) (axes a, b last) at ``rate`` Hz: x1 (rad), x2 (rad/s),
+    tau (N m).
+
+    Each axis goes through the planar ``reconstruct_hysteresis``'s filters: hat x2' is its
+    ``filtered_derivative`` along time, and ``form`` "filtered" takes every other term through
+    ``window_mean`` (see there). With a diagonal model each axis' z* is the planar eq. 5 of that
+    axis' model, bit for bit (tests/learn/test_dataset2d.py); hat C x2 enters where the plant has C.
+    """
+    if form not in EQ5_FORMS:
+        raise ValueError(f"form must be one of {EQ5_FORMS}, got {form!r}")
+    x1, x2, tau = (np.asarray(a, dtype=float) for a in (x1, x2, tau))
+    if not x1.shape == x2.shape == tau.shape or x1.shape[-1:] != (2,) or x1.ndim < 2:
+        raise ValueError(
+            "x1, x2, tau must share a shape (..., samples, 2), got "
+            f"{x1.shape}, {x2.shape}, {tau.shape}"
+        )
+    acc = _along_time(filtered_derivative, x2, rate=rate, window=window)
+    rest = tau
+    centrifugal = getattr(plant, "C", None)
+    if centrifugal is not None:
+        rest = rest - _matvec(centrifugal(x1, x2), x2)
+    rest = rest - _matvec(plant.D, x2) - plant.R(x1)
+    if form == "filtered":
+        rest = _along_time(window_mean, rest, window=window)
+    return rest - _matvec(plant.M(x1), acc)
 
 
 def nrmse(pred: np.ndarray, ref: np.ndarray) -> float:

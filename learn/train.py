@@ -13,13 +13,20 @@ import dataclasses
 import math
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-from srm.learn.estimator import EstimatorConfig, LSTMEstimator, Normalisation
+from srm.learn.estimator import (
+    EstimatorConfig,
+    EstimatorConfig2D,
+    LSTMEstimator,
+    LSTMEstimator2D,
+    Normalisation,
+)
 from srm.learn.targets import nrmse
 from srm.twin.atomic import atomic_write
 
@@ -62,7 +69,7 @@ class TrainConfig:
 
 @dataclass(frozen=True)
 class TrainResult:
-    model: LSTMEstimator  # on the CPU, in eval mode
+    model: Any  # LSTMEstimator or LSTMEstimator2D, on the CPU, in eval mode
     losses: np.ndarray  # (epochs,) mean squared error in scaled response units (1e4 z)^2
     wall_time: float  # s, the optimisation loop alone
     device: str
@@ -109,40 +116,104 @@ def train_estimator(
     if n_samples < train.window:
         raise ValueError(f"runs have {n_samples} samples, fewer than window={train.window}")
 
-    device = _device(train.device)
-    threads, deterministic = torch.get_num_threads(), torch.are_deterministic_algorithms_enabled()
-    torch.set_num_threads(train.threads or os.cpu_count() or 1)
-    torch.use_deterministic_algorithms(True, warn_only=device.type == "cuda")
     bar_args = {"desc": desc, "position": position, "enabled": progress}
-    try:
-        return _fit(features, target, weight, normalisation, config, train, device, bar_args)
-    finally:
-        torch.set_num_threads(threads)
-        torch.use_deterministic_algorithms(deterministic)
+    return _fit(
+        features,
+        target,
+        weight,
+        lambda: LSTMEstimator(config, normalisation),
+        config.response_scale,
+        train,
+        bar_args,
+    )
+
+
+def train_estimator_2d(
+    features: np.ndarray,
+    target: np.ndarray,
+    *,
+    normalisation: Normalisation,
+    config: EstimatorConfig2D = EstimatorConfig2D(),  # noqa: B008 (frozen)
+    train: TrainConfig = TrainConfig(),
+    weight: np.ndarray | None = None,
+    progress: bool = False,
+    desc: str = "train 2-D",
+    position: int = 0,
+) -> TrainResult:
+    """``train_estimator`` for the 2-DoF network: (hat z_a, hat z_b) fitted to ``target``
+    (runs, samples, 2) (N m) by the same loop and settings; the loss is the mean over both axes of
+    the squared error in 1e4 z. ``weight`` (runs, samples) or (runs, samples, 2)."""
+    features = np.asarray(features, dtype=np.float32)
+    target = np.asarray(target, dtype=np.float32)
+    if features.ndim != 3 or features.shape[2] != len(config.features):
+        raise ValueError(
+            f"features must be (runs, samples, {len(config.features)}), got {features.shape}"
+        )
+    if target.shape != (*features.shape[:2], 2):
+        raise ValueError(f"target must be {(*features.shape[:2], 2)}, got {target.shape}")
+    weight = np.ones(target.shape, np.float32) if weight is None else np.asarray(weight, np.float32)
+    if weight.shape == target.shape[:2]:
+        weight = np.repeat(weight[..., None], 2, axis=-1)
+    if weight.shape != target.shape:
+        raise ValueError(f"weight must be {target.shape[:2]} or {target.shape}, got {weight.shape}")
+    if features.shape[1] < train.window:
+        raise ValueError(f"runs have {features.shape[1]} samples, fewer than window={train.window}")
+    bar_args = {"desc": desc, "position": position, "enabled": progress}
+    return _fit(
+        features,
+        target,
+        weight,
+        lambda: LSTMEstimator2D(config, normalisation),
+        config.response_scale,
+        train,
+        bar_args,
+    )
 
 
 def _fit(
     features: np.ndarray,
     target: np.ndarray,
     weight: np.ndarray,
-    normalisation: Normalisation,
-    config: EstimatorConfig,
+    make_model: Callable[[], torch.nn.Module],
+    response_scale: float,
+    train: TrainConfig,
+    bar_args: dict[str, Any],
+) -> TrainResult:
+    """The optimisation loop of both trainers (inputs already checked): the model is made after
+    the seed is set, so its initial weights are the seed's. torch's thread count and determinism
+    flag are restored on return."""
+    device = _device(train.device)
+    threads, deterministic = torch.get_num_threads(), torch.are_deterministic_algorithms_enabled()
+    torch.set_num_threads(train.threads or os.cpu_count() or 1)
+    torch.use_deterministic_algorithms(True, warn_only=device.type == "cuda")
+    try:
+        return _loop(features, target, weight, make_model, response_scale, train, device, bar_args)
+    finally:
+        torch.set_num_threads(threads)
+        torch.use_deterministic_algorithms(deterministic)
+
+
+def _loop(
+    features: np.ndarray,
+    target: np.ndarray,
+    weight: np.ndarray,
+    make_model: Callable[[], torch.nn.Module],
+    response_scale: float,
     train: TrainConfig,
     device: torch.device,
     bar_args: dict[str, Any],
 ) -> TrainResult:
-    """The optimisation loop of ``train_estimator`` (inputs already checked)."""
     n_runs, n_samples, _ = features.shape
     torch.manual_seed(train.seed)
     rng = np.random.default_rng(train.seed)
 
-    model = LSTMEstimator(config, normalisation).to(device)
+    model = make_model().to(device)
     opt = torch.optim.Adam(model.parameters(), lr=train.lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(
         opt, T_max=train.epochs, eta_min=train.lr * train.lr_final
     )
     x_all = torch.from_numpy(features).to(device)
-    y_all = torch.from_numpy(target * np.float32(config.response_scale)).to(device)
+    y_all = torch.from_numpy(target * np.float32(response_scale)).to(device)
     w_all = torch.from_numpy(weight).to(device)
     offsets = torch.arange(train.window, device=device)
     losses = np.empty(train.epochs)
