@@ -311,18 +311,12 @@ def detect_frequency(
     return out
 
 
-def detect_modes(
-    r: np.ndarray,
-    *,
-    rate: float,
-    threshold: float = W_L,
-    dwell: float = DETECT_DWELL,
-    rate_tol: float = DETECT_RATE_TOL,
-) -> np.ndarray:
+def detect_modes(r: np.ndarray, *, rate: float, **options: float) -> np.ndarray:
     """Real-time mode per sample (n,) int8 (LOW_OMEGA / HIGH_OMEGA) by rule (2) of the module
     docstring: DESA frequency, a motion dwell and a half-period proof for later upward switches
-    (``detect_frequency`` at ``threshold``; its arguments)."""
-    f = detect_frequency(r, rate=rate, threshold=threshold, dwell=dwell, rate_tol=rate_tol)
+    (``detect_frequency`` at its ``threshold``; ``options`` are its threshold, dwell and
+    rate_tol, with its defaults)."""
+    f = detect_frequency(r, rate=rate, **options)
     return np.where(f > 0.0, HIGH_OMEGA, LOW_OMEGA).astype(np.int8)
 
 

@@ -6,7 +6,7 @@ Per sample k: hat z_k from (x1_k, x2_k, tau_{k-1}), then tau_k by eq. 6 with tha
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Protocol, runtime_checkable
+from typing import Any, Generic, Protocol, TypeVar, runtime_checkable
 
 import numpy as np
 from srm.control.baseline import (
@@ -24,14 +24,19 @@ from srm.control.references import Reference
 SCHEMES = ("baseline", "low_omega", "high_omega", "multi_modal")  # the paper's four (Section V)
 
 
-class TrackingController:
-    """Eq. 6-7 with hat z from ``estimator`` (zero: baseline; LSTM; multi-modal; test oracle)."""
+BaselineT = TypeVar("BaselineT", BaselineController, BaselineController2D)
+EstimatorT = TypeVar("EstimatorT", Estimator, "Estimator2D")
 
-    def __init__(
-        self, baseline: BaselineController, estimator: Estimator, *, name: str = ""
-    ) -> None:
-        self.baseline = baseline
-        self.estimator = estimator
+
+class _Tracking(Generic[BaselineT, EstimatorT]):
+    """Eq. 6-7 (``baseline``) with hat z from ``estimator``, one axis or two: what
+    ``TrackingController`` and ``TrackingController2D`` share (building, ``reset``)."""
+
+    z_hat: Any  # N m, the last hat z (0 about each axis after ``reset``)
+
+    def __init__(self, baseline: BaselineT, estimator: EstimatorT, *, name: str = "") -> None:
+        self.baseline: BaselineT = baseline
+        self.estimator: EstimatorT = estimator
         self.name = name or estimator.name
         self.rate = baseline.rate
         self.reset()
@@ -39,7 +44,21 @@ class TrackingController:
     def reset(self) -> None:
         self.baseline.reset()
         self.estimator.reset()
-        self.z_hat = 0.0
+        self.z_hat = self._no_estimate()
+
+    @staticmethod
+    def _no_estimate() -> Any:
+        raise NotImplementedError
+
+
+class TrackingController(_Tracking[BaselineController, Estimator]):
+    """Eq. 6-7 with hat z from ``estimator`` (zero: baseline; LSTM; multi-modal; test oracle)."""
+
+    z_hat: float
+
+    @staticmethod
+    def _no_estimate() -> float:
+        return 0.0
 
     def step(self, x1: float, x2: float, r1: float, r2: float, r3: float, tau_prev: float) -> float:
         """tau_k (N m) from sample k's measurement, reference and the previous applied moment."""
@@ -142,23 +161,15 @@ class PerAxisEstimator2D:
         )
 
 
-class TrackingController2D:
+class TrackingController2D(_Tracking[BaselineController2D, Estimator2D]):
     """Eq. 6-7 about both axes (``BaselineController2D``) with hat z (2,) from an
     ``Estimator2D``. Per sample k: hat z_k from (x1_k, x2_k, tau_{k-1}), then tau_k (2,)."""
 
-    def __init__(
-        self, baseline: BaselineController2D, estimator: Estimator2D, *, name: str = ""
-    ) -> None:
-        self.baseline = baseline
-        self.estimator = estimator
-        self.name = name or estimator.name
-        self.rate = baseline.rate
-        self.reset()
+    z_hat: np.ndarray
 
-    def reset(self) -> None:
-        self.baseline.reset()
-        self.estimator.reset()
-        self.z_hat = np.zeros(2)
+    @staticmethod
+    def _no_estimate() -> np.ndarray:
+        return np.zeros(2)
 
     def step(
         self,

@@ -4,25 +4,30 @@ Per sample k: measure (x1_k, x2_k); tau_k from the controller (hat z_k from x1_k
 tau_{k-1}, then eq. 6); clip to the actuator range; hold tau_k over [t_k, t_{k+1}].
 
 ``run_closed_loop_2d`` is the same loop about both axes of the 2-DoF twin (x1, x2, tau (2,) each),
-scored per axis and as the tip-angle distance sqrt(mean |x1 - r1|^2).
+scored per axis and as the tip-angle distance sqrt(mean |x1 - r1|^2). Both run one loop
+(``_drive``); what differs is the actuator limit and the abort test, one axis or two.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from srm.control.controller import TrackingController, TrackingController2D
 from srm.control.multimodal import MultiModalEstimator
 from srm.control.plants import Plant, Plant2D
-from srm.control.references import Reference, Reference2D, segment_mask
+from srm.control.references import Reference, Reference2D, rms_error, segment_mask
 from srm.twin.twin import SimulationDiverged
 
 
 @dataclass(frozen=True)
-class ClosedLoopResult:
-    """Time histories (n,) of one closed-loop run; ``diverged`` if it stopped early."""
+class _LoopHistories:
+    """The time histories of one closed-loop run, (n,) per axis: (n,) for the planar loop, (n, 2)
+    about both axes (column 0 axis a, column 1 axis b; t and mode (n,) always); ``diverged`` if
+    it stopped early."""
 
     scheme: str
     rate: float  # Hz
@@ -47,17 +52,35 @@ class ClosedLoopResult:
         """Tracking error e1 = x1_true - r1 (rad), against the smoothed reference the law uses."""
         return self.x1_true - self.r1
 
+    def _errors(self, segment: str | None, measured: bool, commanded: bool) -> np.ndarray:
+        """x1 - r over a named segment (None/"all": all): the sensor's x1 (``measured=False``:
+        the twin's true x1) against the reference as commanded (``commanded=False``: the
+        smoothed r1)."""
+        x = self.x1 if measured else self.x1_true
+        r = self.r1_commanded if commanded and self.r1_commanded is not None else self.r1
+        sel = segment_mask(self.segments, x.shape[0], segment)  # every segment of that name
+        return x[sel] - r[sel]
+
+    @property
+    def saturated_fraction(self) -> float:
+        """The fraction of samples at which the moment (either axis') was clipped."""
+        if not self.tau.size:
+            return 0.0
+        clipped = self.tau != self.tau_applied
+        return float(np.mean(clipped if clipped.ndim == 1 else np.any(clipped, axis=1)))
+
+
+@dataclass(frozen=True)
+class ClosedLoopResult(_LoopHistories):
+    """Time histories (n,) of one closed-loop run; ``diverged`` if it stopped early."""
+
     def rmse(
         self, segment: str | None = None, *, measured: bool = True, commanded: bool = True
     ) -> float:
         """RMSE (rad) over a named segment (None/"all": all). The defaults are the paper's
         measurement: the sensor's x1 against the reference as commanded (raw steps);
         ``measured=False`` takes the twin's true x1, ``commanded=False`` the smoothed r1."""
-        x = self.x1 if measured else self.x1_true
-        r = self.r1_commanded if commanded and self.r1_commanded is not None else self.r1
-        sel = segment_mask(self.segments, x.size, segment)  # every segment of that name
-        e = x[sel] - r[sel]
-        return float(np.sqrt(np.mean(e**2)))
+        return rms_error(self._errors(segment, measured, commanded))
 
     def scores(self, segment: str | None = None) -> dict[str, float]:
         """The primary RMSE (sensor x1 against the command) and, beside it, the two that each
@@ -69,9 +92,83 @@ class ClosedLoopResult:
             "rmse_smoothed_reference": self.rmse(segment, commanded=False),
         }
 
-    @property
-    def saturated_fraction(self) -> float:
-        return float(np.mean(self.tau != self.tau_applied)) if self.tau.size else 0.0
+
+def _clip(tau: float, limit: float) -> float:
+    """tau (N m) clipped to +-limit, the actuator's range."""
+    return max(-limit, min(limit, tau))
+
+
+def _drive(
+    plant: Any,
+    controller: Any,
+    reference: Reference | Reference2D,
+    clip: Callable[[Any], Any],
+    stop: Callable[[Any, Any], bool],
+    tau0: Any,
+) -> dict[str, Any]:
+    """The loop of ``run_closed_loop`` and ``run_closed_loop_2d``: per sample the controller's
+    tau, ``clip(tau)`` applied and held over the period, until ``stop(tau, true x1)`` or the
+    plant raises ``SimulationDiverged``; the histories as the result's fields. ``tau0``: the
+    moment before the first sample (0 about each axis)."""
+    if not math.isclose(plant.rate, reference.rate) or not math.isclose(
+        controller.rate, reference.rate
+    ):
+        raise ValueError(
+            f"plant ({plant.rate} Hz), controller ({controller.rate} Hz) and reference "
+            f"({reference.rate} Hz) must share one rate"
+        )
+    n = reference.n
+    shape = reference.r1.shape  # (n,) or (n, 2)
+    keys = ("x1", "x2", "x1_true", "z_true", "z_hat", "tau", "tau_applied", "xi", "s")
+    cols = {k: np.full(shape, np.nan) for k in keys}  # the result's fields of that name
+    times = np.full(n, np.nan)
+    mode = np.full(n, -1, dtype=np.int8)
+    # Python floats per sample on one axis, (2,) rows on two
+    r1, r2, r3 = (
+        r.tolist() if r.ndim == 1 else list(r) for r in (reference.r1, reference.r2, reference.r3)
+    )
+    controller.reset()
+    m = plant.reset()
+    tau_prev = tau0
+    diverged = False
+    est = controller.estimator
+    base = controller.baseline
+    done = 0
+    for k in range(n):
+        times[k] = k / reference.rate
+        xi = base.xi
+        tau = controller.step(m.x1, m.x2, r1[k], r2[k], r3[k], tau_prev)
+        x1t, zt = plant.truth()
+        applied = clip(tau)
+        cols["x1"][k], cols["x2"][k] = m.x1, m.x2
+        cols["x1_true"][k], cols["z_true"][k], cols["z_hat"][k] = x1t, zt, controller.z_hat
+        cols["tau"][k], cols["tau_applied"][k] = tau, applied
+        cols["xi"][k], cols["s"][k] = xi, base.s
+        if isinstance(est, MultiModalEstimator):
+            mode[k] = est.active
+        done = k + 1
+        if stop(tau, x1t):
+            diverged = True
+            break
+        try:
+            m = plant.step(applied)
+        except SimulationDiverged:
+            diverged = True
+            break
+        tau_prev = applied
+    cut = slice(0, done)
+    commanded = reference.commanded
+    return {
+        "scheme": controller.name,
+        "rate": reference.rate,
+        "t": times[cut],
+        "r1": reference.r1[cut].copy(),
+        **{k: v[cut] for k, v in cols.items()},
+        "mode": mode[cut],
+        "diverged": diverged,
+        "segments": reference.segments,
+        "r1_commanded": None if commanded is None else commanded[cut].copy(),
+    }
 
 
 def run_closed_loop(
@@ -86,95 +183,20 @@ def run_closed_loop(
     Stops early with ``diverged=True`` if |x1| exceeds ``abort_angle`` (rad), tau is non-finite,
     or the plant raises ``SimulationDiverged`` (the twin then holds its last good state).
     """
-    if not math.isclose(plant.rate, reference.rate) or not math.isclose(
-        controller.rate, reference.rate
-    ):
-        raise ValueError(
-            f"plant ({plant.rate} Hz), controller ({controller.rate} Hz) and reference "
-            f"({reference.rate} Hz) must share one rate"
-        )
-    n = reference.n
-    cols = {k: np.full(n, np.nan) for k in ("t", "x1", "x2", "x1t", "zt", "zh", "tau", "ta", "xi")}
-    cols["s"] = np.full(n, np.nan)
-    mode = np.full(n, -1, dtype=np.int8)
-    r1, r2, r3 = reference.r1.tolist(), reference.r2.tolist(), reference.r3.tolist()
     lim = plant.tau_limit
-    controller.reset()
-    m = plant.reset()
-    tau_prev = 0.0
-    diverged = False
-    est = controller.estimator
-    base = controller.baseline
-    done = 0
-    for k in range(n):
-        t = k / reference.rate
-        xi = base.xi
-        tau = controller.step(m.x1, m.x2, r1[k], r2[k], r3[k], tau_prev)
-        x1t, zt = plant.truth()
-        applied = max(-lim, min(lim, tau))
-        cols["t"][k], cols["x1"][k], cols["x2"][k] = t, m.x1, m.x2
-        cols["x1t"][k], cols["zt"][k], cols["zh"][k] = x1t, zt, controller.z_hat
-        cols["tau"][k], cols["ta"][k], cols["xi"][k], cols["s"][k] = tau, applied, xi, base.s
-        if isinstance(est, MultiModalEstimator):
-            mode[k] = est.active
-        done = k + 1
-        if not math.isfinite(tau) or abs(x1t) > abort_angle:
-            diverged = True
-            break
-        try:
-            m = plant.step(applied)
-        except SimulationDiverged:
-            diverged = True
-            break
-        tau_prev = applied
-    cut = slice(0, done)
+
+    def stop(tau: float, x1t: float) -> bool:
+        return not math.isfinite(tau) or abs(x1t) > abort_angle
+
     return ClosedLoopResult(
-        scheme=controller.name,
-        rate=reference.rate,
-        t=cols["t"][cut],
-        r1=reference.r1[cut].copy(),
-        x1=cols["x1"][cut],
-        x2=cols["x2"][cut],
-        x1_true=cols["x1t"][cut],
-        z_true=cols["zt"][cut],
-        z_hat=cols["zh"][cut],
-        tau=cols["tau"][cut],
-        tau_applied=cols["ta"][cut],
-        xi=cols["xi"][cut],
-        s=cols["s"][cut],
-        mode=mode[cut],
-        diverged=diverged,
-        segments=reference.segments,
-        r1_commanded=None if reference.commanded is None else reference.commanded[cut].copy(),
+        **_drive(plant, controller, reference, lambda tau: _clip(tau, lim), stop, 0.0)
     )
 
 
 @dataclass(frozen=True)
-class ClosedLoopResult2D:
-    """Time histories of one closed-loop run about both axes: (n,) for t, (n, 2) for the rest
-    (column 0 axis a, column 1 axis b); ``diverged`` if it stopped early."""
-
-    scheme: str
-    rate: float  # Hz
-    t: np.ndarray  # s
-    r1: np.ndarray  # rad
-    x1: np.ndarray  # rad, measured
-    x2: np.ndarray  # rad/s, measured
-    x1_true: np.ndarray  # rad
-    z_true: np.ndarray  # N m
-    z_hat: np.ndarray  # N m
-    tau: np.ndarray  # N m, the law's output
-    tau_applied: np.ndarray  # N m, after the actuator limits
-    xi: np.ndarray  # rad/s^2, integrator states used at the sample
-    s: np.ndarray  # sliding variables
-    diverged: bool = False
-    segments: tuple = field(default=())
-    r1_commanded: np.ndarray | None = None  # rad, the reference as commanded; None: r1
-
-    @property
-    def error(self) -> np.ndarray:
-        """Tracking errors e1 = x1_true - r1 (rad), (n, 2), against the smoothed reference."""
-        return self.x1_true - self.r1
+class ClosedLoopResult2D(_LoopHistories):
+    """Time histories of one closed-loop run about both axes: (n,) for t and mode, (n, 2) for the
+    rest (column 0 axis a, column 1 axis b); ``diverged`` if it stopped early."""
 
     def rmse(
         self,
@@ -189,14 +211,7 @@ class ClosedLoopResult2D:
         that axis. The defaults are the paper's measurement, as ``ClosedLoopResult.rmse``: the
         sensor's x1 against the reference as commanded; ``measured=False`` takes the twin's true
         x1, ``commanded=False`` the smoothed r1."""
-        if axis not in (None, 0, 1):
-            raise ValueError(f"axis must be None (the 2-norm), 0 (a) or 1 (b), got {axis!r}")
-        x = self.x1 if measured else self.x1_true
-        r = self.r1_commanded if commanded and self.r1_commanded is not None else self.r1
-        sel = segment_mask(self.segments, x.shape[0], segment)
-        e = x[sel] - r[sel]
-        sq = np.sum(e**2, axis=1) if axis is None else e[:, axis] ** 2
-        return float(np.sqrt(np.mean(sq)))
+        return rms_error(self._errors(segment, measured, commanded), axis)
 
     def rmse_axes(self, segment: str | None = None, **kw: bool) -> tuple[float, float]:
         """(RMSE about a, RMSE about b) (rad); keywords as ``rmse``."""
@@ -213,13 +228,6 @@ class ClosedLoopResult2D:
             "rmse_true_x1": self.rmse(segment, measured=False),
             "rmse_smoothed_reference": self.rmse(segment, commanded=False),
         }
-
-    @property
-    def saturated_fraction(self) -> float:
-        """The fraction of samples at which either axis' moment was clipped."""
-        if not self.tau.size:
-            return 0.0
-        return float(np.mean(np.any(self.tau != self.tau_applied, axis=1)))
 
     @property
     def saturated_fraction_axes(self) -> tuple[float, float]:
@@ -244,64 +252,13 @@ def run_closed_loop_2d(
     Stops early with ``diverged=True`` if the true bending angle |x1| (the 2-norm) exceeds
     ``abort_angle`` (rad), tau is non-finite, or the plant raises ``SimulationDiverged``.
     """
-    if not math.isclose(plant.rate, reference.rate) or not math.isclose(
-        controller.rate, reference.rate
-    ):
-        raise ValueError(
-            f"plant ({plant.rate} Hz), controller ({controller.rate} Hz) and reference "
-            f"({reference.rate} Hz) must share one rate"
-        )
-    n = reference.n
-    keys = ("x1", "x2", "x1t", "zt", "zh", "tau", "ta", "xi", "s")
-    cols = {k: np.full((n, 2), np.nan) for k in keys}
-    times = np.full(n, np.nan)
     lim_a, lim_b = (float(v) for v in np.broadcast_to(plant.tau_limit, (2,)))
-    controller.reset()
-    m = plant.reset()
-    tau_prev = np.zeros(2)
-    diverged = False
-    base = controller.baseline
-    done = 0
-    for k in range(n):
-        xi = base.xi
-        tau = controller.step(
-            m.x1, m.x2, reference.r1[k], reference.r2[k], reference.r3[k], tau_prev
-        )
-        x1t, zt = plant.truth()
-        ta, tb = float(tau[0]), float(tau[1])
-        applied = np.array([max(-lim_a, min(lim_a, ta)), max(-lim_b, min(lim_b, tb))])
-        times[k] = k / reference.rate
-        cols["x1"][k], cols["x2"][k] = m.x1, m.x2
-        cols["x1t"][k], cols["zt"][k], cols["zh"][k] = x1t, zt, controller.z_hat
-        cols["tau"][k], cols["ta"][k], cols["xi"][k], cols["s"][k] = tau, applied, xi, base.s
-        done = k + 1
-        bend = math.hypot(float(x1t[0]), float(x1t[1]))
-        if not (math.isfinite(ta) and math.isfinite(tb)) or bend > abort_angle:
-            diverged = True
-            break
-        try:
-            m = plant.step(applied)
-        except SimulationDiverged:
-            diverged = True
-            break
-        tau_prev = applied
-    cut = slice(0, done)
-    commanded = reference.commanded
-    return ClosedLoopResult2D(
-        scheme=controller.name,
-        rate=reference.rate,
-        t=times[cut],
-        r1=reference.r1[cut].copy(),
-        x1=cols["x1"][cut],
-        x2=cols["x2"][cut],
-        x1_true=cols["x1t"][cut],
-        z_true=cols["zt"][cut],
-        z_hat=cols["zh"][cut],
-        tau=cols["tau"][cut],
-        tau_applied=cols["ta"][cut],
-        xi=cols["xi"][cut],
-        s=cols["s"][cut],
-        diverged=diverged,
-        segments=reference.segments,
-        r1_commanded=None if commanded is None else commanded[cut].copy(),
-    )
+
+    def clip(tau: np.ndarray) -> np.ndarray:
+        return np.array([_clip(float(tau[0]), lim_a), _clip(float(tau[1]), lim_b)])
+
+    def stop(tau: np.ndarray, x1t: np.ndarray) -> bool:
+        finite = math.isfinite(float(tau[0])) and math.isfinite(float(tau[1]))
+        return not finite or math.hypot(float(x1t[0]), float(x1t[1])) > abort_angle
+
+    return ClosedLoopResult2D(**_drive(plant, controller, reference, clip, stop, np.zeros(2)))

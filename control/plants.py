@@ -8,8 +8,9 @@ twin's own hysteresis element on one joint, integrated by RK4 under a zero-order
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Protocol, cast
+from typing import Any, Generic, Protocol, TypeVar, cast
 
 import numpy as np
 from srm.control.baseline import DynamicsModel, ModelTables
@@ -178,8 +179,47 @@ class OneDofPlant:
         return self._measure()
 
 
-class TwinPlant:
+SampleT = TypeVar("SampleT", Sample, "Sample2D")
+
+
+class _TwinDriver(Generic[SampleT]):
+    """A twin through its API, one axis or two: what ``TwinPlant`` and ``TwinPlant2D`` share. The
+    moment tau becomes the subclass' ``command`` (clipped to +-command_limit bar per axis,
+    divided by the lab's gain gamma); the twin's measurement and truth are read through."""
+
+    _sample: Callable[[float, Any, Any], SampleT]  # Sample or Sample2D (t, x1, x2)
+
+    def __init__(self, twin: object, command_limit: float | None) -> None:
+        """``command_limit`` (bar, every axis) defaults to params.pneumatics.command_limit (eq.
+        3-4's 2 bar)."""
+        self.twin = twin
+        p = twin.params  # type: ignore[attr-defined]
+        self.rate = float(p.sensor.rate)
+        limit = p.pneumatics.command_limit if command_limit is None else float(command_limit)
+        if not limit > 0:
+            raise ValueError(f"command_limit must be > 0 bar, got {limit}")
+        self.command_limit = float(limit)
+
+    def command(self, tau: Any) -> Any:
+        raise NotImplementedError
+
+    def reset(self) -> SampleT:
+        m = self.twin.reset()  # type: ignore[attr-defined]
+        return self._sample(m.t, m.x1, m.x2)
+
+    def step(self, tau: Any) -> SampleT:
+        m = self.twin.step(self.command(tau))  # type: ignore[attr-defined]
+        return self._sample(m.t, m.x1, m.x2)
+
+    def truth(self) -> tuple[Any, Any]:
+        tr = self.twin.truth()  # type: ignore[attr-defined]
+        return tr.x1, tr.z_true
+
+
+class TwinPlant(_TwinDriver[Sample]):
     """The twin through its API: tau (N m) -> command A = tau / gamma (bar), clipped to a limit."""
+
+    _sample = Sample
 
     def __init__(
         self, twin: object, *, command_limit: float | None = None, gamma: float | None = None
@@ -190,29 +230,15 @@ class TwinPlant:
         design value of its drawing. It defaults to the twin's nominal gain (its parameters'
         ``pneumatic_gain``; the plant's moment carries the ballooning gamma(p) on top). A study on
         a perturbed twin passes the nominal robot's gain, never the drawn twin's."""
-        self.twin = twin
-        p = twin.params  # type: ignore[attr-defined]
-        self.rate = float(p.sensor.rate)
-        limit = p.pneumatics.command_limit if command_limit is None else float(command_limit)
-        if not limit > 0:
-            raise ValueError(f"command_limit must be > 0 bar, got {limit}")
+        super().__init__(twin, command_limit)
         self.gamma = float(twin.gamma) if gamma is None else float(gamma)  # type: ignore[attr-defined]
         if not self.gamma > 0:
             raise ValueError(f"gamma must be > 0 N m/bar, got {self.gamma}")
-        self.tau_limit = self.gamma * limit
+        self.tau_limit = self.gamma * self.command_limit
 
-    def reset(self) -> Sample:
-        m = self.twin.reset()  # type: ignore[attr-defined]
-        return Sample(m.t, m.x1, m.x2)
-
-    def step(self, tau: float) -> Sample:
-        a = max(-self.tau_limit, min(self.tau_limit, float(tau))) / self.gamma
-        m = self.twin.step(a)  # type: ignore[attr-defined]
-        return Sample(m.t, m.x1, m.x2)
-
-    def truth(self) -> tuple[float, float]:
-        tr = self.twin.truth()  # type: ignore[attr-defined]
-        return tr.x1, tr.z_true
+    def command(self, tau: float) -> float:
+        """The command A (bar) for the moment tau (N m): clipped, divided by gamma."""
+        return max(-self.tau_limit, min(self.tau_limit, float(tau))) / self.gamma
 
 
 # --- about two axes: the 2-DoF twin (srm.twin.twin.Twin2D) --------------------------------------
@@ -250,11 +276,13 @@ def _two_positive(name: str, value: object, unit: str) -> np.ndarray:
     return v
 
 
-class TwinPlant2D:
+class TwinPlant2D(_TwinDriver[Sample2D]):
     """The 2-DoF twin (``Twin2D``) through its API: tau (2,) (N m) -> the command (A_a, A_b) =
     (tau_a / gamma_a, tau_b / gamma_b) (bar), each axis clipped to +-command_limit as
     ``TwinPlant`` clips the planar command (the box of eq. 3-4's [-2, 2] bar per axis; the twin's
     groups then saturate where the allocation asks more than the regulators' range)."""
+
+    _sample = Sample2D
 
     def __init__(
         self, twin: object, *, command_limit: float | None = None, gamma: object | None = None
@@ -269,22 +297,12 @@ class TwinPlant2D:
                 f"TwinPlant2D needs a 2-DoF twin (Twin2D, gamma per axis (2,)), got "
                 f"{type(twin).__name__} with gamma {twin_gamma!r}; a planar Twin: TwinPlant"
             )
-        self.twin = twin
-        p = twin.params  # type: ignore[attr-defined]
-        self.rate = float(p.sensor.rate)
-        limit = p.pneumatics.command_limit if command_limit is None else float(command_limit)
-        if not limit > 0:
-            raise ValueError(f"command_limit must be > 0 bar, got {limit}")
-        self.command_limit = float(limit)
+        super().__init__(twin, command_limit)
         self.gamma = _two_positive("gamma", twin_gamma if gamma is None else gamma, "N m/bar")
-        self.tau_limit = self.gamma * limit
+        self.tau_limit = self.gamma * self.command_limit
         # the planar TwinPlant's arithmetic per axis, in Python floats
         self._lim = (float(self.tau_limit[0]), float(self.tau_limit[1]))
         self._gam = (float(self.gamma[0]), float(self.gamma[1]))
-
-    def reset(self) -> Sample2D:
-        m = self.twin.reset()  # type: ignore[attr-defined]
-        return Sample2D(m.t, m.x1, m.x2)
 
     def command(self, tau: np.ndarray) -> np.ndarray:
         """The command (A_a, A_b) (bar) for the moments tau (2,): clipped, divided by gamma."""
@@ -293,14 +311,6 @@ class TwinPlant2D:
             lim = self._lim[i]
             out[i] = max(-lim, min(lim, float(tau[i]))) / self._gam[i]
         return out
-
-    def step(self, tau: np.ndarray) -> Sample2D:
-        m = self.twin.step(self.command(tau))  # type: ignore[attr-defined]
-        return Sample2D(m.t, m.x1, m.x2)
-
-    def truth(self) -> tuple[np.ndarray, np.ndarray]:
-        tr = self.twin.truth()  # type: ignore[attr-defined]
-        return tr.x1, tr.z_true
 
 
 class PairPlant2D:

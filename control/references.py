@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import cast
+from typing import ClassVar, cast
 
 import numpy as np
 
@@ -139,8 +139,9 @@ def segment_mask(segments: Sequence[Segment], n: int, name: str | None = None) -
 
 
 @dataclass(frozen=True)
-class Reference:
-    """r1 (rad), r2 (rad/s), r3 (rad/s^2) at samples t_k = k / rate; arrays of shape (n,)."""
+class _Sampled:
+    """What ``Reference`` and ``Reference2D`` share: r1, r2, r3 at t_k = k / rate (axis 0 the
+    samples), their named segments, the commanded reference, the checks and the RMSE's errors."""
 
     rate: float  # Hz, the control rate the reference is sampled at
     r1: np.ndarray  # rad
@@ -151,20 +152,16 @@ class Reference:
     # RMSE is taken against (its Figs. 4-6 draw raw steps); None: r1 itself
     commanded: np.ndarray | None = None
 
+    _owner: ClassVar[str]  # the class name the errors give
+    _width: ClassVar[int | None]  # None: (n,) arrays; 2: (n, 2)
+
     def __post_init__(self) -> None:
-        _positive("Reference.rate", self.rate)
-        arrays = {}
-        for name in ("r1", "r2", "r3"):
-            a = np.array(getattr(self, name), dtype=float)  # a private copy
-            if a.ndim != 1 or a.size == 0:
-                raise ValueError(f"Reference.{name} must be a non-empty 1-D array, got {a.shape}")
-            if not np.all(np.isfinite(a)):
-                raise ValueError(f"Reference.{name} must be finite")
-            a.flags.writeable = False
-            arrays[name] = a
+        owner = self._owner
+        _positive(f"{owner}.rate", self.rate)
+        arrays = {name: self._array(name, getattr(self, name)) for name in ("r1", "r2", "r3")}
         if not arrays["r1"].shape == arrays["r2"].shape == arrays["r3"].shape:
             raise ValueError(
-                "Reference r1, r2, r3 must share one shape, got "
+                f"{owner} r1, r2, r3 must share one shape, got "
                 f"{arrays['r1'].shape}, {arrays['r2'].shape}, {arrays['r3'].shape}"
             )
         if self.commanded is None:
@@ -173,23 +170,40 @@ class Reference:
             a = np.array(self.commanded, dtype=float)
             if a.shape != arrays["r1"].shape or not np.all(np.isfinite(a)):
                 raise ValueError(
-                    f"Reference.commanded must be finite with shape {arrays['r1'].shape}, "
+                    f"{owner}.commanded must be finite with shape {arrays['r1'].shape}, "
                     f"got {a.shape}"
                 )
             a.flags.writeable = False
             arrays["commanded"] = a
         for name, a in arrays.items():
             object.__setattr__(self, name, a)
-        n = arrays["r1"].size
+        n = arrays["r1"].shape[0]
         for seg in self.segments:
             if seg.stop > n:
                 raise ValueError(f"segment {seg.name!r} ends at {seg.stop} > {n} samples")
         object.__setattr__(self, "segments", tuple(self.segments))
 
+    def _array(self, name: str, value: object) -> np.ndarray:
+        """A private, read-only, finite copy of r1, r2 or r3: (n,) or (n, width), n >= 1."""
+        a = np.array(value, dtype=float)  # a private copy
+        width = self._width
+        if width is None:
+            shaped, kind = a.ndim == 1 and a.size > 0, "1-D"
+        else:
+            shaped, kind = a.ndim == 2 and a.shape[0] > 0 and a.shape[1] == width, f"(n, {width})"
+        if not shaped:
+            raise ValueError(
+                f"{self._owner}.{name} must be a non-empty {kind} array, got {a.shape}"
+            )
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"{self._owner}.{name} must be finite")
+        a.flags.writeable = False
+        return a
+
     @property
     def n(self) -> int:
         """Number of samples."""
-        return self.r1.size
+        return self.r1.shape[0]
 
     @property
     def dt(self) -> float:
@@ -212,8 +226,8 @@ class Reference:
             raise KeyError(f"no segment {name!r}; segments: {[s.name for s in self.segments]}")
         if len(found) > 1:
             raise ValueError(
-                f"segment {name!r} occurs {len(found)} times; use Reference.mask({name!r}) for "
-                "all of them or Reference.segments for each"
+                f"segment {name!r} occurs {len(found)} times; use {self._owner}.mask({name!r}) "
+                f"for all of them or {self._owner}.segments for each"
             )
         return found[0].slice
 
@@ -221,16 +235,40 @@ class Reference:
         """Boolean (n,) mask of every segment with that name (None/"all": every sample)."""
         return segment_mask(self.segments, self.n, name)
 
-    def rmse(self, x1: np.ndarray, segment: str | None = None, *, commanded: bool = True) -> float:
-        """RMSE (rad) of x1 against the commanded reference (``commanded=False``: against the
-        smoothed r1) over the whole reference or all segments of one name (Tables II-III)."""
+    def _errors(self, x1: np.ndarray, segment: str | None, commanded: bool) -> np.ndarray:
+        """x1 - the commanded reference (``commanded=False``: the smoothed r1) over the samples
+        of ``segment`` (``rmse``'s errors)."""
         x1 = np.asarray(x1, dtype=float)
         if x1.shape != self.r1.shape:
             raise ValueError(f"x1 must have shape {self.r1.shape}, got {x1.shape}")
         sel = self.mask(segment)
         target = cast(np.ndarray, self.commanded) if commanded else self.r1
-        e = x1[sel] - target[sel]
+        return x1[sel] - target[sel]
+
+
+def rms_error(e: np.ndarray, axis: int | None = None) -> float:
+    """sqrt(mean |e_k|^2) (rad) over the samples k of errors ``e``: (n,), or (n, 2) (axes a, b)
+    with |.| the 2-norm (``axis`` None: the tip-angle distance) or one column (``axis`` 0: a,
+    1: b)."""
+    if e.ndim == 1:
         return float(np.sqrt(np.mean(e**2)))
+    if axis not in (None, 0, 1):
+        raise ValueError(f"axis must be None (the 2-norm), 0 (a) or 1 (b), got {axis!r}")
+    sq = np.sum(e**2, axis=1) if axis is None else e[:, axis] ** 2
+    return float(np.sqrt(np.mean(sq)))
+
+
+@dataclass(frozen=True)
+class Reference(_Sampled):
+    """r1 (rad), r2 (rad/s), r3 (rad/s^2) at samples t_k = k / rate; arrays of shape (n,)."""
+
+    _owner = "Reference"
+    _width = None
+
+    def rmse(self, x1: np.ndarray, segment: str | None = None, *, commanded: bool = True) -> float:
+        """RMSE (rad) of x1 against the commanded reference (``commanded=False``: against the
+        smoothed r1) over the whole reference or all segments of one name (Tables II-III)."""
+        return rms_error(self._errors(x1, segment, commanded))
 
 
 def step_reference(
@@ -643,16 +681,6 @@ def blocks_reference(
 # ``commanded`` reference without the fades that the RMSE is taken against).
 
 
-def _axes_array(owner: str, name: str, value: object) -> np.ndarray:
-    a = np.array(value, dtype=float)  # a private copy
-    if a.ndim != 2 or a.shape[1] != 2 or a.shape[0] == 0:
-        raise ValueError(f"{owner}.{name} must be a non-empty (n, 2) array, got shape {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{owner}.{name} must be finite")
-    a.flags.writeable = False
-    return a
-
-
 def _direction(name: str, plane: float) -> np.ndarray:
     """(cos phi, sin phi): the unit vector of the bending plane at angle phi (rad) from axis a."""
     phi = _finite(name, plane)
@@ -676,46 +704,21 @@ def _rotation(angle: float) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class Reference2D:
+class Reference2D(_Sampled):
     """r1 (rad), r2 (rad/s), r3 (rad/s^2) of the tip angles (theta_a, theta_b) at t_k = k / rate;
     arrays of shape (n, 2), column 0 about axis a, column 1 about axis b (paper Assumption 2 per
     axis). ``commanded``: the reference as commanded (raw steps, curves without their fade-in),
     what the RMSE is taken against; None: r1 itself."""
 
-    rate: float  # Hz, the control rate the reference is sampled at
-    r1: np.ndarray  # rad, (n, 2)
-    r2: np.ndarray  # rad/s, (n, 2)
-    r3: np.ndarray  # rad/s^2, (n, 2)
-    segments: tuple[Segment, ...] = field(default=())
-    commanded: np.ndarray | None = None  # rad, (n, 2)
     name: str = ""
 
+    _owner = "Reference2D"
+    _width = 2
+
     def __post_init__(self) -> None:
-        _positive("Reference2D.rate", self.rate)
         if not isinstance(self.name, str):
             raise ValueError(f"Reference2D.name must be a string, got {self.name!r}")
-        arrays = {k: _axes_array("Reference2D", k, getattr(self, k)) for k in ("r1", "r2", "r3")}
-        if not arrays["r1"].shape == arrays["r2"].shape == arrays["r3"].shape:
-            raise ValueError(
-                "Reference2D r1, r2, r3 must share one shape, got "
-                f"{arrays['r1'].shape}, {arrays['r2'].shape}, {arrays['r3'].shape}"
-            )
-        if self.commanded is None:
-            arrays["commanded"] = arrays["r1"]
-        else:
-            c = _axes_array("Reference2D", "commanded", self.commanded)
-            if c.shape != arrays["r1"].shape:
-                raise ValueError(
-                    f"Reference2D.commanded must have shape {arrays['r1'].shape}, got {c.shape}"
-                )
-            arrays["commanded"] = c
-        for key, a in arrays.items():
-            object.__setattr__(self, key, a)
-        n = arrays["r1"].shape[0]
-        for seg in self.segments:
-            if seg.stop > n:
-                raise ValueError(f"segment {seg.name!r} ends at {seg.stop} > {n} samples")
-        object.__setattr__(self, "segments", tuple(self.segments))
+        super().__post_init__()
 
     @classmethod
     def from_axes(cls, a: Reference, b: Reference, *, name: str = "") -> Reference2D:
@@ -736,25 +739,6 @@ class Reference2D:
             name=name,
         )
 
-    @property
-    def n(self) -> int:
-        """Number of samples."""
-        return self.r1.shape[0]
-
-    @property
-    def dt(self) -> float:
-        """Sample period (s)."""
-        return 1.0 / self.rate
-
-    @property
-    def t(self) -> np.ndarray:
-        """Sample times (s), shape (n,)."""
-        return np.arange(self.n) / self.rate
-
-    @property
-    def duration(self) -> float:
-        return self.n / self.rate
-
     def axis(self, i: int) -> Reference:
         """The planar reference of one axis (0: a, 1: b), with this reference's segments."""
         if i not in (0, 1):
@@ -768,14 +752,6 @@ class Reference2D:
             commanded=cast(np.ndarray, self.commanded)[:, i],
         )
 
-    def segment(self, name: str) -> slice:
-        """The sample range of the one segment with that name (several: use ``mask``)."""
-        return self.axis(0).segment(name)
-
-    def mask(self, name: str | None = None) -> np.ndarray:
-        """Boolean (n,) mask of every segment with that name (None/"all": every sample)."""
-        return segment_mask(self.segments, self.n, name)
-
     def rmse(
         self,
         x1: np.ndarray,
@@ -787,16 +763,7 @@ class Reference2D:
         """RMSE (rad) of x1 (n, 2) against the commanded reference (``commanded=False``: the
         smoothed r1) over the whole reference or all segments of one name. ``axis`` None: the
         tip-angle distance sqrt(mean |x1 - r|^2) (|.| the 2-norm); 0 or 1: that axis alone."""
-        x1 = np.asarray(x1, dtype=float)
-        if x1.shape != self.r1.shape:
-            raise ValueError(f"x1 must have shape {self.r1.shape}, got {x1.shape}")
-        if axis not in (None, 0, 1):
-            raise ValueError(f"axis must be None (the 2-norm), 0 (a) or 1 (b), got {axis!r}")
-        sel = self.mask(segment)
-        target = cast(np.ndarray, self.commanded) if commanded else self.r1
-        e = x1[sel] - target[sel]
-        sq = np.sum(e**2, axis=1) if axis is None else e[:, axis] ** 2
-        return float(np.sqrt(np.mean(sq)))
+        return rms_error(self._errors(x1, segment, commanded), axis)
 
 
 def lift_reference(reference: Reference, plane: float = 0.0, *, name: str = "") -> Reference2D:

@@ -19,11 +19,10 @@ from srm.experiments.progress import header, snapshot, stage, summary
 from srm.learn.targets import BranchCentre
 from srm.sysid.decay import DecayConfig
 from srm.sysid.plant import Identification, PlantModel, identify
-from srm.sysid.staircase import SweepConfig, SweepResult
+from srm.sysid.staircase import QUICK_STEP, SweepConfig, SweepResult
 from srm.twin.atomic import atomic_write, atomic_write_json
 from srm.twin.params import SRMParams
 
-QUICK_STEP = 0.05  # bar; --quick: 50 mbar steps instead of the paper's 5 mbar
 TRUTH_POINTS = 101  # samples of the true R(x1), M(x1) over the identified range
 
 

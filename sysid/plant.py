@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import numbers
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from typing import Any, cast
@@ -81,12 +81,7 @@ class PlantModel:
         except (KeyError, TypeError) as exc:
             raise ValueError(f"not a plant model: missing or malformed entry {exc}") from None
         _check_damping(damping)
-        try:
-            inertia = RodInertia(**inertia_data)
-        except TypeError as exc:
-            raise ValueError(f"not a plant model: malformed plant.inertia ({exc})") from None
-        except ValueError as exc:
-            raise ValueError(f"plant.inertia: {exc}") from None
+        inertia = rod_from_dict(inertia_data, "plant.inertia", model="plant model")
         try:
             _check_number("plant.restorative.c", c)
             restorative = RestorativeMap(a=tuple(a), b=tuple(b), c=float(c))
@@ -95,15 +90,26 @@ class PlantModel:
         return cls(inertia=inertia, damping=float(damping), restorative=restorative)
 
 
+def rod_from_dict(data: Mapping[str, Any], where: str, *, model: str) -> RodInertia:
+    """The CC rod (``RodInertia``) of a plant model's inertia entry ``where``, every value
+    checked; ValueError naming the entry (and the ``model`` it is not, where it is malformed)."""
+    try:
+        return RodInertia(**data)
+    except TypeError as exc:
+        raise ValueError(f"not a {model}: malformed {where} ({exc})") from None
+    except ValueError as exc:
+        raise ValueError(f"{where}: {exc}") from None
+
+
 def _check_number(name: str, value: Any) -> None:
     """A real, finite number (JSON's NaN and Infinity parse to floats, strings are refused)."""
     if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
         raise ValueError(f"{name} = {value!r} is not allowed: it must be a finite number")
 
 
-def _check_damping(value: Any) -> None:
-    # hat D enters eq. 6 and eq. 5 in every sample: an infinite or non-positive one makes every
-    # closed-loop torque meaningless (the paper's D is identified > 0 from a decay).
+def check_positive(name: str, value: Any, unit: str) -> float:
+    """A real, finite number > 0 (bools and strings refused), as a float; ValueError naming
+    ``name`` and the allowed range in ``unit`` otherwise."""
     ok = (
         not isinstance(value, bool)
         and isinstance(value, numbers.Real)
@@ -112,9 +118,15 @@ def _check_damping(value: Any) -> None:
     )
     if not ok:
         raise ValueError(
-            f"plant.damping (hat D) = {value!r} is out of range: allowed a finite number in "
-            "(0, inf) N m s/rad"
+            f"{name} = {value!r} is out of range: allowed a finite number in (0, inf) {unit}"
         )
+    return float(value)
+
+
+def _check_damping(value: Any) -> None:
+    # hat D enters eq. 6 and eq. 5 in every sample: an infinite or non-positive one makes every
+    # closed-loop torque meaningless (the paper's D is identified > 0 from a decay).
+    check_positive("plant.damping (hat D)", value, "N m s/rad")
 
 
 class TwinDivergedError(IdentificationError):
@@ -132,7 +144,7 @@ DIVERGENCE_SUSPECTS = (
 
 
 @contextmanager
-def _diverged_as_error(experiment: str) -> Iterator[None]:
+def diverged_as_error(experiment: str) -> Iterator[None]:
     """Turn the twin's SimulationDiverged in ``experiment`` into one clear error that names it,
     when, and what to check; the traceback of a diverged physics step says none of that."""
     try:
@@ -174,12 +186,12 @@ def identify(
         raise ValueError(f"damping_method must be one of {DAMPING_METHODS}, got {damping_method!r}")
     factory = twin_factory or default_twin
     inertia = nominal_inertia(params)
-    with _diverged_as_error("the quasi-static staircase (hat R, paper II.C.2)"):
+    with diverged_as_error("the quasi-static staircase (hat R, paper II.C.2)"):
         loop = static_sweep(
             factory(params, seed), sample_rate=params.sensor.rate, config=sweep, progress=progress
         )
     fit = fit_loop(loop)
-    with _diverged_as_error("the free decay (hat D, paper II.C.1)"):
+    with diverged_as_error("the free decay (hat D, paper II.C.1)"):
         damping = identify_damping(
             params,
             inertia,

@@ -46,9 +46,9 @@ import numpy as np
 from srm.sysid.damping import DAMPING_METHODS, DampingResult, identify_damping
 from srm.sysid.decay import DecayConfig
 from srm.sysid.inertia import RodInertia, nominal_inertia
-from srm.sysid.plant import _diverged_as_error
+from srm.sysid.plant import check_positive, diverged_as_error, rod_from_dict
 from srm.sysid.signals import IdentificationError
-from srm.sysid.staircase import SweepConfig, SweepResult, fit_loop, static_sweep
+from srm.sysid.staircase import QUICK_STEP, SweepConfig, SweepResult, fit_loop, static_sweep
 from srm.sysid.static_map import RestorativeFit, RestorativeMap
 from srm.twin.params import SRMParams
 from srm.twin.sensors import Measurement
@@ -61,7 +61,6 @@ DIRECTIONS: dict[str, tuple[float, float]] = {
     "b": (0.0, 1.0),
     "diagonal": (_DIAG, _DIAG),
 }
-QUICK_STEP = 0.05  # bar; quick: 50 mbar steps (as ``srm identify --quick``), not the paper's 5
 # The seed of each experiment, as an offset to identify_2d's seed. Axis a takes the planar
 # identification's (the staircase ``seed``, the decay ``seed + 1``): with A_b = 0 the 2-DoF twin
 # is the planar one, noise draws included.
@@ -272,20 +271,6 @@ def _pairs(name: str, x: Any) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------
 
 
-def _check_positive(name: str, value: Any, unit: str) -> float:
-    ok = (
-        not isinstance(value, bool)
-        and isinstance(value, numbers.Real)
-        and math.isfinite(value)
-        and cast(float, value) > 0
-    )
-    if not ok:
-        raise ValueError(
-            f"{name} = {value!r} is out of range: allowed a finite number in (0, inf) {unit}"
-        )
-    return float(value)
-
-
 def _two(name: str, value: Any) -> tuple[Any, Any]:
     if isinstance(value, str | bytes) or not isinstance(value, list | tuple) or len(value) != 2:
         raise ValueError(f"{name} = {value!r} is not allowed: expected two values, (a, b)")
@@ -310,8 +295,8 @@ class PlantModel2D:
         g = _two("PlantModel2D.gamma", self.gamma)
         r = _two("PlantModel2D.restorative", self.restorative)
         for axis, dv, gv, rv in zip(AXES, d, g, r, strict=True):
-            _check_positive(f"PlantModel2D.damping[{axis}] (hat D_{axis})", dv, "N m s/rad")
-            _check_positive(f"PlantModel2D.gamma[{axis}]", gv, "N m/bar")
+            check_positive(f"PlantModel2D.damping[{axis}] (hat D_{axis})", dv, "N m s/rad")
+            check_positive(f"PlantModel2D.gamma[{axis}]", gv, "N m/bar")
             if not isinstance(rv, RestorativeMap):
                 raise ValueError(
                     f"PlantModel2D.restorative[{axis}] = {rv!r}: expected a RestorativeMap (eq. 2)"
@@ -371,12 +356,7 @@ class PlantModel2D:
                 f"plant2d.inertia = {inertia_data!r} is not allowed: expected a mapping of "
                 "mass_per_length, length, rotary_per_length"
             )
-        try:
-            rod = RodInertia(**inertia_data)
-        except TypeError as exc:
-            raise ValueError(f"plant2d.inertia: malformed ({exc})") from None
-        except ValueError as exc:
-            raise ValueError(f"plant2d.inertia: {exc}") from None
+        rod = rod_from_dict(inertia_data, "plant2d.inertia", model="2-DoF plant model")
         maps = []
         for axis, r in zip(AXES, _two("plant2d.restorative", data["restorative"]), strict=True):
             where = f"plant2d.restorative[{axis}]"
@@ -812,7 +792,7 @@ def identify_axis(
     factory = _factory(twin_factory, approximate_2d)
     rod = nominal_inertia(params)
     box = factory(params, int(seed) + SEED_OFFSETS[axis])
-    with _diverged_as_error(f"the quasi-static staircase about axis {axis} (hat R_{axis})"):
+    with diverged_as_error(f"the quasi-static staircase about axis {axis} (hat R_{axis})"):
         run = run_staircase_2d(
             box, axis, sample_rate=params.sensor.rate, config=config, progress=progress
         )
@@ -822,7 +802,7 @@ def identify_axis(
     def view_factory(p: SRMParams, s: int) -> AxisView:
         return AxisView(factory(p, s), u)
 
-    with _diverged_as_error(f"the free decay about axis {axis} (hat D_{axis})"):
+    with diverged_as_error(f"the free decay about axis {axis} (hat D_{axis})"):
         damping = identify_damping(
             params,
             rod,
@@ -885,7 +865,7 @@ def identify_2d(
         for axis in AXES
     )  # fmt: skip
     diag_box = factory(params, int(seed) + SEED_OFFSETS["diagonal"])
-    with _diverged_as_error("the quasi-static staircase along the diagonal (the coupling)"):
+    with diverged_as_error("the quasi-static staircase along the diagonal (the coupling)"):
         diagonal = run_staircase_2d(
             diag_box, "diagonal", sample_rate=params.sensor.rate, config=config, progress=progress
         )

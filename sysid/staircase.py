@@ -136,6 +136,9 @@ def run_staircase(
 # ---------------------------------------------------------------------------------------------
 
 
+QUICK_STEP = 0.05  # bar; the quick sweep (``srm identify --quick``): 50 mbar steps, not 5
+
+
 @dataclass(frozen=True)
 class SweepConfig:
     """The quasi-static loop of paper II.C.2 / Fig. 2.

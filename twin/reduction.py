@@ -17,12 +17,13 @@ the joint sums x1 and x2, z_true = J^T (restoring moments) and tau = gamma (proj
 pressures). ``Twin``, ``BatchTwin`` and the dm_control ``Physics`` all read through it, so that
 their results agree bit for bit. ``Readout2D`` is the same for a dof = 2 model (``Twin2D`` reads
 through it), the quantities as 2-vectors over ``Reduction2D``; what reads alike in one plane and
-in two (the addresses, the lagged pressures, the element's moments) is their ``ReadoutBase``.
+in two (the addresses, ``from_declaration``, the lagged pressures, the element's moments and
+z_true) is their ``ReadoutBase``.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar, Self
 
 import mujoco
 import numpy as np
@@ -333,6 +334,9 @@ class ReadoutBase:
     Python element is at the last step's start).
     """
 
+    reduction: Any  # the subclass' Reduction or Reduction2D, J^T of its element's moments
+    gamma: Any  # N m/bar, read from the compiled model (per axis on two)
+
     def __init__(
         self,
         model: mujoco.MjModel,
@@ -353,6 +357,12 @@ class ReadoutBase:
         self.home = int(model.key("home").id)
         self.element = element
         self.advanced = advanced
+        self._bind(model)
+
+    def _bind(self, model: mujoco.MjModel) -> None:
+        """What the subclass reads of the compiled model (its reduction, gamma) once the
+        addresses are bound."""
+        raise NotImplementedError
 
     @staticmethod
     def _element(
@@ -365,10 +375,41 @@ class ReadoutBase:
             element = hysteresis.make_element(element.type_name, rows)
         return element, dofs
 
+    _dof: ClassVar[int]  # the model's hinges per segment (srm.twin.mjcf's dof) it reads
+    _wrong_dof: ClassVar[str]  # what a model of the other dof is told
+
+    @staticmethod
+    def _named_dofs(model: mujoco.MjModel) -> np.ndarray:
+        """The bending hinges' dof addresses by name, in the element's joint order."""
+        raise NotImplementedError
+
+    @classmethod
+    def from_declaration(
+        cls,
+        model: mujoco.MjModel,
+        declaration: plugin.Declaration | None,
+        *,
+        advanced: bool = False,
+        rows: np.ndarray | None = None,
+    ) -> Self:
+        """The readout of a model whose element is ``declaration`` (None: no element, the bending
+        hinges by name). ``rows`` replaces the declaration's parameter rows (a batch's
+        per-simulation rows, (nsim, njoint, nparam)). ValueError for a model of the other dof."""
+        if model_dof(model) != cls._dof:
+            raise ValueError(cls._wrong_dof)
+        if declaration is None:
+            return cls(model, cls._named_dofs(model), advanced=advanced)
+        element, dofs = cls._element(model, declaration, rows)
+        return cls(model, dofs, element=element, advanced=advanced)
+
     # --- actuation --------------------------------------------------------------------------
     def pressures(self, act: np.ndarray) -> np.ndarray:
         """The three group pressures (bar) after the regulator lag (a copy), (3,) or (nsim, 3)."""
         return act[..., self.act_adr]
+
+    def tau(self, act: np.ndarray, gamma: Any = None) -> Any:
+        """tau = gamma (projections @ lagged pressures) (N m), eq. 1b's input (the subclass')."""
+        raise NotImplementedError
 
     # --- hysteresis -------------------------------------------------------------------------
     def restoring(self, qpos: np.ndarray, hstate: np.ndarray | None) -> np.ndarray:
@@ -386,6 +427,11 @@ class ReadoutBase:
             self.element.advance(state, qpos[..., self.dofs])
         return self.element.restoring_moment(state)
 
+    def z_true(self, qpos: np.ndarray, hstate: np.ndarray | None) -> Any:
+        """z_true = J^T (restoring moments) (N m), the hysteresis moment of eq. 1b: a float
+        (planar) or (2,) about each axis; (nsim,) or (nsim, 2) for a batch's arrays."""
+        return self._rows(self.reduction.hysteresis_moment, self.restoring(qpos, hstate))
+
     @staticmethod
     def _rows(f, a: np.ndarray) -> Any:
         if a.ndim == 1:
@@ -402,41 +448,24 @@ class Readout(ReadoutBase):
     vectorised reductions (an axis-1 sum, np.arctan2) may differ in the last bit.
     """
 
-    def __init__(
-        self,
-        model: mujoco.MjModel,
-        dofs: np.ndarray,
-        *,
-        element: hysteresis.HysteresisElement | None = None,
-        advanced: bool = False,
-    ) -> None:
-        super().__init__(model, dofs, element=element, advanced=advanced)
+    reduction: Reduction
+    gamma: float
+
+    _dof = 1
+    _wrong_dof = (
+        "the model bends about two axes per segment (built with dof = 2): the planar "
+        "reduction would read its 2N hinges as one chain; read it with Readout2D (the "
+        "twin: Twin2D)"
+    )
+
+    @staticmethod
+    def _named_dofs(model: mujoco.MjModel) -> np.ndarray:
+        return bend_dofs(model)
+
+    def _bind(self, model: mujoco.MjModel) -> None:
         self.reduction = Reduction(model, self.dofs)
         # N m/bar; read from the compiled model (the XML's digits), not recomputed.
         self.gamma = float(model.actuator_gainprm[self.act_ids[0], 0])
-
-    @classmethod
-    def from_declaration(
-        cls,
-        model: mujoco.MjModel,
-        declaration: plugin.Declaration | None,
-        *,
-        advanced: bool = False,
-        rows: np.ndarray | None = None,
-    ) -> Readout:
-        """The readout of a model whose element is ``declaration`` (None: no element, the bending
-        hinges by name). ``rows`` replaces the declaration's parameter rows (a batch's
-        per-simulation rows, (nsim, njoint, nparam))."""
-        if model_dof(model) != 1:
-            raise ValueError(
-                "the model bends about two axes per segment (built with dof = 2): the planar "
-                "reduction would read its 2N hinges as one chain; read it with Readout2D (the "
-                "twin: Twin2D)"
-            )
-        if declaration is None:
-            return cls(model, bend_dofs(model), advanced=advanced)
-        element, dofs = cls._element(model, declaration, rows)
-        return cls(model, dofs, element=element, advanced=advanced)
 
     # --- measured: the tip frame ------------------------------------------------------------
     def tip_angle(self, site_xmat: np.ndarray) -> float | np.ndarray:
@@ -472,11 +501,6 @@ class Readout(ReadoutBase):
         return np.array(
             [gi * float(GROUP_PROJECTIONS @ row) for gi, row in zip(gains, pressures, strict=True)]
         )
-
-    # --- hysteresis -------------------------------------------------------------------------
-    def z_true(self, qpos: np.ndarray, hstate: np.ndarray | None) -> float | np.ndarray:
-        """z_true = J^T (restoring moments) (N m), the hysteresis moment of eq. 1b."""
-        return self._rows(self.reduction.hysteresis_moment, self.restoring(qpos, hstate))
 
 
 def group_projections_2d(model: mujoco.MjModel, pairs: np.ndarray) -> np.ndarray:
@@ -516,6 +540,19 @@ class Readout2D(ReadoutBase):
     projections outside srm.twin.mjcf's chamber layout (which the allocation relies on).
     """
 
+    reduction: Reduction2D
+    gamma: np.ndarray
+
+    _dof = 2
+    _wrong_dof = (
+        "the model bends in one plane (built with dof = 1): read it with Readout (the "
+        "twin: Twin); Readout2D needs the hinge pairs of dof = 2"
+    )
+
+    @staticmethod
+    def _named_dofs(model: mujoco.MjModel) -> np.ndarray:
+        return bend_dof_pairs(model).ravel()
+
     def __init__(
         self,
         model: mujoco.MjModel,
@@ -532,6 +569,9 @@ class Readout2D(ReadoutBase):
                 f"({pairs.ravel().tolist()}), the 2-D element's joint order"
             )
         super().__init__(model, dofs, element=element, advanced=advanced)
+
+    def _bind(self, model: mujoco.MjModel) -> None:
+        pairs = bend_dof_pairs(model)
         self.reduction = Reduction2D(model, pairs)
         self.projections = group_projections_2d(model, pairs)
         e = self.projections
@@ -551,27 +591,6 @@ class Readout2D(ReadoutBase):
             raise ValueError(f"actuator gains {gains.tolist()} N m/bar: expected one gamma")
         # N m/bar per axis; read from the compiled model (the XML's digits), not recomputed.
         self.gamma = np.full(2, float(gains[0]))
-
-    @classmethod
-    def from_declaration(
-        cls,
-        model: mujoco.MjModel,
-        declaration: plugin.Declaration | None,
-        *,
-        advanced: bool = False,
-        rows: np.ndarray | None = None,
-    ) -> Readout2D:
-        """``Readout.from_declaration`` for a 2-DoF model (None: no element, the hinge pairs by
-        name); ValueError for a planar one."""
-        if model_dof(model) != 2:
-            raise ValueError(
-                "the model bends in one plane (built with dof = 1): read it with Readout (the "
-                "twin: Twin); Readout2D needs the hinge pairs of dof = 2"
-            )
-        if declaration is None:
-            return cls(model, advanced=advanced)
-        element, dofs = cls._element(model, declaration, rows)
-        return cls(model, dofs, element=element, advanced=advanced)
 
     # --- measured: the tip frame ------------------------------------------------------------
     def tip_angles(self, site_xmat: np.ndarray) -> np.ndarray:
@@ -609,8 +628,3 @@ class Readout2D(ReadoutBase):
         # and add, which leaves s p_1 - s p_2 (groups 1, 2 equal) ~1e-20 off 0 on b.
         e = self.projections
         return e[:, 0] * p[0] + e[:, 1] * p[1] + e[:, 2] * p[2]
-
-    # --- hysteresis -------------------------------------------------------------------------
-    def z_true(self, qpos: np.ndarray, hstate: np.ndarray | None) -> np.ndarray:
-        """z_true = J^T (restoring moments) (N m), (2,): the hysteresis moment about each axis."""
-        return self._rows(self.reduction.hysteresis_moment, self.restoring(qpos, hstate))

@@ -6,16 +6,17 @@ runs the physics substeps, and samples the sensor. ``observe()`` is what a lab m
 
 ``Twin2D`` is the twin bending in any plane (``srm.twin.mjcf``'s dof = 2): its command is the
 2-vector (A_a, A_b) (bar) about the hinge axes a and b, its measurement and truth the 2-vectors of
-``srm.twin.reduction.Readout2D``. Both run one stepping path (``_TwinBase``: the signal chain's
-schedule, the divergence check, save/restore), so the 2-DoF twin goes through the planar twin's
-lab chain and the planar twin's numbers stay what they were.
+``srm.twin.reduction.Readout2D``. Both run one stepping path (``_TwinBase``: build, reset, the
+signal chain's schedule, the divergence check, observe/truth, save/restore), so the 2-DoF twin
+goes through the planar twin's lab chain and the planar twin's numbers stay what they were.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Protocol, cast
+from typing import Any, ClassVar, Generic, Protocol, TypeVar, cast
 
 import mujoco
 import numpy as np
@@ -23,7 +24,7 @@ from srm.twin import plugin
 from srm.twin.chain import Chain, ChainConfig, command_vector
 from srm.twin.mjcf import compile_twin
 from srm.twin.params import SRMParams, load_params
-from srm.twin.reduction import Readout, Readout2D, ReadoutBase
+from srm.twin.reduction import Readout, Readout2D, ReadoutBase, Reduction, Reduction2D
 from srm.twin.sensors import EMSensor, EMSensor2D, Measurement, Measurement2D
 
 _STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
@@ -84,38 +85,58 @@ def check_warnings(data: mujoco.MjData) -> list[str]:
 class _Sensor(Protocol):
     """What the stepping path needs of a sensor (``EMSensor``, ``EMSensor2D``)."""
 
+    @property
+    def x1(self) -> Any: ...
+    @property
+    def x2(self) -> Any: ...
     def reset(self, angle: Any) -> None: ...
+    def sample(self, angle: Any) -> tuple[Any, Any]: ...
     def get_state(self) -> Any: ...
     def set_state(self, state: Any) -> None: ...
 
 
-class _TwinBase:
+MeasurementT = TypeVar("MeasurementT", Measurement, Measurement2D)
+TruthT = TypeVar("TruthT", Truth, Truth2D)
+
+
+class _TwinBase(Generic[MeasurementT, TruthT]):
     """The stepping path of ``Twin`` and ``Twin2D``: build, reset, the signal chain's period, the
-    divergence check and save/restore. A subclass binds its readout, sensor and command."""
+    divergence check, what a lab sees and what only a twin knows, save/restore. A subclass binds
+    its dof, readout, sensor and command."""
+
+    _dof: ClassVar[int]  # srm.twin.mjcf's dof: the hinges per segment
+    _readout_type: ClassVar[type[ReadoutBase]]
+    _measurement_type: Callable[[float, Any, Any], MeasurementT]  # (t, x1, x2)
+    _truth_type: Callable[..., TruthT]
+    approximate_2d = False  # the 2-DoF element's approximation (Twin2D)
 
     readout: ReadoutBase
+    reduction: Any  # the readout's
+    gamma: Any  # N m/bar, the readout's (per axis on two)
     sensor: _Sensor
     command: Any
     rng: np.random.Generator  # the sensor's noise (axis a's, for the 2-DoF twin)
     hstate: np.ndarray | None  # the element's state (natively a view of plugin_state)
     saturated: bool
     sample_index: int
-    _measurement: Any
+    _measurement: MeasurementT
 
     def __init__(
         self,
-        params: SRMParams | None,
-        seed: int,
+        params: SRMParams | None = None,
+        seed: int = 0,
         *,
-        xml: str | None,
-        native: bool | None,
-        dof: int = 1,
-        approximate_2d: bool = False,
+        xml: str | None = None,
+        native: bool | None = None,
     ) -> None:
+        """``xml``: MJCF text of the twin (default: built from params). ``native``: None uses the
+        ``srm.hysteresis`` engine plugin where it loads, else the Python element; True requires
+        the plugin, False forces the Python element (the readable reference)."""
         self.params = params if params is not None else load_params()
+        approximate_2d = self.approximate_2d
         if xml is None:
             compiled = compile_twin(
-                self.params, native=native, dof=dof, approximate_2d=approximate_2d
+                self.params, native=native, dof=self._dof, approximate_2d=approximate_2d
             )
         else:  # the text is the model (compile_twin refuses approximate_2d beside it): the
             # readout checks its dof
@@ -127,11 +148,15 @@ class _TwinBase:
         self.data = mujoco.MjData(self.model)
         # On the Python path the element runs beside MuJoCo; natively it only reads the plugin's
         # state for z_true.
-        self.readout = self._bind(self.model, compiled.declaration)
+        self.readout = self._readout_type.from_declaration(
+            self.model, compiled.declaration, advanced=self.native
+        )
         self.element = self.readout.element
         self.dofs = self.readout.dofs
         self._sel = self.readout.sel
+        self.reduction = self.readout.reduction
         self._act_ids = self.readout.act_ids
+        self.gamma = self.readout.gamma  # N m/bar
         self.substeps = self.params.substeps
         self.period = 1.0 / self.params.sensor.rate
         self._home = self.readout.home
@@ -140,8 +165,31 @@ class _TwinBase:
         self.chain = Chain(ChainConfig.from_params(self.params))
         self._act_adr = self.readout.act_adr
         self.seed = seed
+        self.reset()
 
-    def _bind(self, model: mujoco.MjModel, declaration: plugin.Declaration | None) -> ReadoutBase:
+    # --- lifecycle --------------------------------------------------------------------------
+    def reset(self, seed: int | None = None) -> MeasurementT:
+        """Back to the clamped, straight, unpressurised rest with virgin hysteresis."""
+        if seed is not None:
+            self.seed = seed
+        self.rng = np.random.default_rng(self.seed)  # (axis a's: the planar twin's stream)
+        self._reset_physics()
+        self.sensor = self._make_sensor()
+        rest = self._reading()  # the chain and the sensor at the rest reading, nothing in flight
+        self.chain.reset(rest, np.zeros(3))
+        self.sensor.reset(self._biased(rest))
+        self.saturated = False
+        self.sample_index = 0
+        self.command = self._no_command()
+        self._measurement = self._measurement_type(0.0, self.sensor.x1, self.sensor.x2)
+        return self._measurement
+
+    def _make_sensor(self) -> _Sensor:
+        """A fresh EM sensor of the parameters, drawing its noise from ``rng``."""
+        raise NotImplementedError
+
+    @staticmethod
+    def _no_command() -> Any:
         raise NotImplementedError
 
     def _reset_physics(self) -> None:
@@ -157,13 +205,6 @@ class _TwinBase:
             self.hstate = None
         mujoco.mj_forward(self.model, self.data)
 
-    def _reset_chain(self, rest: Any) -> None:
-        """The signal chain and the sensor at the rest reading, nothing in flight."""
-        self.chain.reset(rest, np.zeros(3))
-        self.sensor.reset(self._biased(rest))
-        self.saturated = False
-        self.sample_index = 0
-
     # --- stepping ---------------------------------------------------------------------------
     def _issue(self, accepted: np.ndarray, plant: np.ndarray) -> None:
         """Queue the regulated set points (in force at once without a transport delay)."""
@@ -171,6 +212,18 @@ class _TwinBase:
         now = self.chain.issue(plant)
         if now is not None:
             self.data.ctrl[self._act_ids] = now
+
+    def set_command(self, command: Any) -> None:
+        """Issue the command (bar) to the regulators; saturates like the hardware."""
+        raise NotImplementedError
+
+    def step(self, command: Any) -> MeasurementT:
+        """Hold the command (bar) for one sensor period, then sample the sensor."""
+        last_good = self.get_state()
+        self.set_command(command)
+        x1, x2 = self.sensor.sample(self._period(last_good))
+        self._measurement = self._measurement_type(self.sample_index * self.period, x1, x2)
+        return self._measurement
 
     def physics_step(self) -> None:
         """One physics step: the element's advance and compute, then mujoco.mj_step (natively,
@@ -240,7 +293,31 @@ class _TwinBase:
         """The tip angle(s) the EM sensor reads now (the readout's, kinematics refreshed)."""
         raise NotImplementedError
 
-    # --- what only a twin knows ---------------------------------------------------------------
+    # --- what a lab sees, what only a twin knows ----------------------------------------------
+    def observe(self) -> MeasurementT:
+        return self._measurement
+
+    def truth(self) -> TruthT:
+        d = self.data
+        r = self.readout
+        x1, x2 = self._joint_state()
+        return self._truth_type(
+            t=self.sample_index * self.period,
+            x1=x1,
+            x2=x2,
+            z_true=r.z_true(d.qpos, self.hstate),
+            tau=r.tau(d.act),
+            qpos=d.qpos[self.dofs].copy(),
+            cc_residual=self.reduction.cc_residual(d.qpos),
+            pressures=r.pressures(d.act),
+            command_pressures=d.ctrl[self._act_ids].copy(),
+            saturated=self.saturated,
+        )
+
+    def _joint_state(self) -> tuple[Any, Any]:
+        """The true tip angle(s) and rate(s), the joint sums (the readout's)."""
+        raise NotImplementedError
+
     def hysteresis_restoring(self) -> np.ndarray:
         """The element's restoring moment per joint (N m) at the current joint angles."""
         return self.readout.restoring(self.data.qpos, self.hstate)
@@ -283,47 +360,26 @@ class _TwinBase:
             w.number = 0
 
 
-class Twin(_TwinBase):
+class Twin(_TwinBase[Measurement, Truth]):
     """A seeded twin of the SRM. Same parameters and seed -> the same trajectory, bit for bit."""
 
+    _dof = 1
+    _readout_type = Readout
+    _measurement_type = Measurement
+    _truth_type = Truth
     readout: Readout
+    reduction: Reduction
+    gamma: float  # N m/bar
     sensor: EMSensor
     command: float
 
-    def __init__(
-        self,
-        params: SRMParams | None = None,
-        seed: int = 0,
-        *,
-        xml: str | None = None,
-        native: bool | None = None,
-    ) -> None:
-        """``xml``: MJCF text of the twin (default: built from params). ``native``: None uses the
-        ``srm.hysteresis`` engine plugin where it loads, else the Python element; True requires
-        the plugin, False forces the Python element (the readable reference)."""
-        super().__init__(params, seed, xml=xml, native=native)
-        self.reduction = self.readout.reduction
-        self.gamma = self.readout.gamma  # N m/bar
-        self.reset()
-
-    def _bind(self, model: mujoco.MjModel, declaration: plugin.Declaration | None) -> Readout:
-        return Readout.from_declaration(model, declaration, advanced=self.native)
-
-    # --- lifecycle --------------------------------------------------------------------------
-    def reset(self, seed: int | None = None) -> Measurement:
-        """Back to the clamped, straight, unpressurised rest with virgin hysteresis."""
-        if seed is not None:
-            self.seed = seed
-        self.rng = np.random.default_rng(self.seed)
-        self._reset_physics()
+    def _make_sensor(self) -> EMSensor:
         s = self.params.sensor
-        self.sensor = EMSensor(
-            rate=s.rate, noise=s.angle_noise, cutoff=s.velocity_cutoff, rng=self.rng
-        )
-        self._reset_chain(self._reading())
-        self.command = 0.0
-        self._measurement = Measurement(0.0, self.sensor.x1, 0.0)
-        return self._measurement
+        return EMSensor(rate=s.rate, noise=s.angle_noise, cutoff=s.velocity_cutoff, rng=self.rng)
+
+    @staticmethod
+    def _no_command() -> float:
+        return 0.0
 
     # --- stepping ---------------------------------------------------------------------------
     def set_command(self, command: float) -> None:
@@ -336,42 +392,18 @@ class Twin(_TwinBase):
         self._issue(accepted, plant)
         self.command = float(command)
 
-    def step(self, command: float) -> Measurement:
-        """Hold command A (bar) for one sensor period, then sample the sensor."""
-        last_good = self.get_state()
-        self.set_command(command)
-        x1, x2 = self.sensor.sample(self._period(last_good))
-        self._measurement = Measurement(self.sample_index * self.period, x1, x2)
-        return self._measurement
-
     def _reading(self) -> float:
         # mj_step leaves the kinematics at the step's start; refresh them so the sensor reads the
         # tip frame at the sample instant (the MJCF's framexaxis sensor reads the same frame).
         mujoco.mj_kinematics(self.model, self.data)
         return cast(float, self.readout.tip_angle(self.data.site_xmat))
 
-    # --- what a lab sees, what only a twin knows ----------------------------------------------
-    def observe(self) -> Measurement:
-        return self._measurement
-
-    def truth(self) -> Truth:
-        d = self.data
-        r = self.readout
-        return Truth(
-            t=self.sample_index * self.period,
-            x1=cast(float, r.joint_tip_angle(d.qpos)),
-            x2=cast(float, r.tip_rate(d.qvel)),
-            z_true=cast(float, r.z_true(d.qpos, self.hstate)),
-            tau=cast(float, r.tau(d.act)),
-            qpos=d.qpos[self.dofs].copy(),
-            cc_residual=self.reduction.cc_residual(d.qpos),
-            pressures=r.pressures(d.act),
-            command_pressures=d.ctrl[self._act_ids].copy(),
-            saturated=self.saturated,
-        )
+    def _joint_state(self) -> tuple[float, float]:
+        r, d = self.readout, self.data
+        return cast(float, r.joint_tip_angle(d.qpos)), cast(float, r.tip_rate(d.qvel))
 
 
-class Twin2D(_TwinBase):
+class Twin2D(_TwinBase[Measurement2D, Truth2D]):
     """A seeded twin bending in any plane (the dof = 2 model): ``Twin`` about two axes.
 
     The command is (A_a, A_b) (bar), the pressure commands about the hinge axes a = -y (the
@@ -393,7 +425,13 @@ class Twin2D(_TwinBase):
     (``build_xml(params, dof=2)``).
     """
 
+    _dof = 2
+    _readout_type = Readout2D
+    _measurement_type = Measurement2D
+    _truth_type = Truth2D
     readout: Readout2D
+    reduction: Reduction2D
+    gamma: np.ndarray  # N m/bar per axis, (2,)
     sensor: EMSensor2D
     command: np.ndarray
 
@@ -402,34 +440,23 @@ class Twin2D(_TwinBase):
         params: SRMParams | None = None,
         seed: int = 0,
         *,
+        approximate_2d: bool = False,
         xml: str | None = None,
         native: bool | None = None,
-        approximate_2d: bool = False,
     ) -> None:
-        super().__init__(params, seed, xml=xml, native=native, dof=2, approximate_2d=approximate_2d)
-        self.reduction = self.readout.reduction
-        self.gamma = self.readout.gamma  # N m/bar per axis, (2,)
-        self.reset()
+        self.approximate_2d = approximate_2d
+        super().__init__(params, seed, xml=xml, native=native)
 
-    def _bind(self, model: mujoco.MjModel, declaration: plugin.Declaration | None) -> Readout2D:
-        return Readout2D.from_declaration(model, declaration, advanced=self.native)
-
-    # --- lifecycle --------------------------------------------------------------------------
-    def reset(self, seed: int | None = None) -> Measurement2D:
-        """Back to the clamped, straight, unpressurised rest with virgin hysteresis."""
-        if seed is not None:
-            self.seed = seed
-        self.rng = np.random.default_rng(self.seed)  # axis a: the planar twin's stream
+    def _make_sensor(self) -> EMSensor2D:
         self.rng_b = np.random.default_rng(np.random.SeedSequence(self.seed, spawn_key=(0,)))
-        self._reset_physics()
         s = self.params.sensor
-        self.sensor = EMSensor2D(
+        return EMSensor2D(
             rate=s.rate, noise=s.angle_noise, cutoff=s.velocity_cutoff, rngs=(self.rng, self.rng_b)
         )
-        self._reset_chain(self._reading())
-        self.command = np.zeros(2)
-        self._measurement = Measurement2D(0.0, self.sensor.x1, self.sensor.x2)
-        return self._measurement
+
+    @staticmethod
+    def _no_command() -> np.ndarray:
+        return np.zeros(2)
 
     # --- stepping ---------------------------------------------------------------------------
     def set_command(self, command: np.ndarray | tuple[float, float]) -> None:
@@ -442,37 +469,13 @@ class Twin2D(_TwinBase):
         self._issue(accepted, plant)
         self.command = a
 
-    def step(self, command: np.ndarray | tuple[float, float]) -> Measurement2D:
-        """Hold the command (A_a, A_b) (bar) for one sensor period, then sample the sensor."""
-        last_good = self.get_state()
-        self.set_command(command)
-        x1, x2 = self.sensor.sample(self._period(last_good))
-        self._measurement = Measurement2D(self.sample_index * self.period, x1, x2)
-        return self._measurement
-
     def _reading(self) -> np.ndarray:
         mujoco.mj_kinematics(self.model, self.data)  # the tip frame at the sample instant
         return self.readout.tip_angles(self.data.site_xmat)
 
-    # --- what a lab sees, what only a twin knows ----------------------------------------------
-    def observe(self) -> Measurement2D:
-        return self._measurement
-
-    def truth(self) -> Truth2D:
-        d = self.data
-        r = self.readout
-        return Truth2D(
-            t=self.sample_index * self.period,
-            x1=r.joint_tip_angles(d.qpos),
-            x2=r.tip_rates(d.qvel),
-            z_true=r.z_true(d.qpos, self.hstate),
-            tau=r.tau(d.act),
-            qpos=d.qpos[self.dofs].copy(),
-            cc_residual=self.reduction.cc_residual(d.qpos),
-            pressures=r.pressures(d.act),
-            command_pressures=d.ctrl[self._act_ids].copy(),
-            saturated=self.saturated,
-        )
+    def _joint_state(self) -> tuple[np.ndarray, np.ndarray]:
+        r, d = self.readout, self.data
+        return r.joint_tip_angles(d.qpos), r.tip_rates(d.qvel)
 
     # --- save / restore ---------------------------------------------------------------------
     def get_state(self) -> dict[str, Any]:
