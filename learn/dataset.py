@@ -17,9 +17,10 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, cast
+from typing import Any, ClassVar, TypeVar, cast
 
 import numpy as np
 from srm.learn.bands import PAPER_BANDS, Band, is_band_name
@@ -40,6 +41,7 @@ RUN_ARRAYS = ("command", "tau", "x1", "x2", "z_star", "z_true", "z_true_rel", "t
 # over the previous sample).
 FEATURES = ("x1", "x2", "tau")
 TRUTH_ARRAYS = ("x1", "x2", "x1_true", "z_true", "tau_true")  # recorded per sample
+_REMEDY = "regenerate the data (`srm train`)"
 
 
 # ---------------------------------------------------------------------------------------------
@@ -59,7 +61,12 @@ def excitation(band: str | Band, n: int, *, rate: float, rng: np.random.Generato
 def run_seeds(seed: int, band: str | Band, n_runs: int) -> list[tuple[int, int]]:
     """(twin seed, excitation seed) per run, independent across runs and bands (the band's index
     in its table is mixed into the seed)."""
-    root = np.random.SeedSequence([int(seed), as_band(band).index])
+    return _spawn_seeds([int(seed), as_band(band).index], n_runs)
+
+
+def _spawn_seeds(words: list[int], n_runs: int) -> list[tuple[int, int]]:
+    """(twin seed, excitation seed) per run: one ``SeedSequence(words)`` spawned per run."""
+    root = np.random.SeedSequence(words)
     return [
         cast(tuple[int, int], tuple(int(v) for v in child.generate_state(2)))
         for child in root.spawn(n_runs)
@@ -77,16 +84,26 @@ def simulate_run(
     twin = Twin(params, seed=twin_seed)
     rate = twin.params.sensor.rate
     command = excitation(band, n_samples, rate=rate, rng=np.random.default_rng(excitation_seed))
-    out = {k: np.empty(n_samples) for k in TRUTH_ARRAYS}
+    return _record_run(twin, command, float)
+
+
+def _record_run(
+    twin: Any, command: np.ndarray, lift: Callable[[Any], Any]
+) -> dict[str, np.ndarray]:
+    """Drive ``twin`` open loop from its reset through ``command`` (samples, ...), each row given
+    to ``twin.step`` as ``lift(row)``, and record ``TRUTH_ARRAYS`` per sample, "command",
+    "tau" = gamma command (N m) and "gamma" (N m/bar), each as the twin gives them."""
+    out = {k: np.empty(command.shape) for k in TRUTH_ARRAYS}
     m = twin.reset()
-    for k in range(n_samples):
+    for k in range(command.shape[0]):
         truth = twin.truth()
         out["x1"][k], out["x2"][k], out["x1_true"][k] = m.x1, m.x2, truth.x1
         out["z_true"][k], out["tau_true"][k] = truth.z_true, truth.tau
-        m = twin.step(float(command[k]))
+        m = twin.step(lift(command[k]))
+    gamma = np.array(twin.gamma, dtype=float)
     out["command"] = command
-    out["tau"] = twin.gamma * command
-    out["gamma"] = np.array(twin.gamma)
+    out["tau"] = gamma * command
+    out["gamma"] = gamma
     return out
 
 
@@ -141,50 +158,47 @@ def simulate_runs_batched(
 # The data set
 
 
-@dataclass(frozen=True)
-class Dataset:
-    """Runs of one band, arrays (runs, samples), with everything needed to use them later."""
+class DatasetBase:
+    """What a data set of open-loop runs is and does whatever its number of axes (``Dataset``;
+    ``srm.learn.dataset2d.Dataset2D``): arrays (runs, samples[, axes]) of ``RUN_ARRAYS``, their
+    seeds, the held-out runs, the eq. 5 options; its subclass names its ``NORM_FEATURES`` and
+    ``AXES`` (none in the plane) and reads its ``features``."""
 
-    band: str  # the band's name
+    NORM_FEATURES: ClassVar[tuple[str, ...]]  # the features the normalisation covers
+    NORM_SOURCE: ClassVar[str]  # how the normalisation was made (its "source")
+    AXES: ClassVar[tuple[str, ...]] = ()  # the axes of the last array axis; () in the plane
     rate: float  # Hz
-    gamma: float  # N m/bar
-    command: np.ndarray  # bar
-    tau: np.ndarray  # N m, gamma A
-    x1: np.ndarray  # rad (sensor)
-    x2: np.ndarray  # rad/s (sensor)
-    z_star: np.ndarray  # N m, eq. 5 target
-    z_true: np.ndarray  # N m, the twin's truth: evaluation only
-    z_true_rel: np.ndarray  # N m, z_true - z_c(true x1) (``BranchCentre``): evaluation only
-    tau_true: np.ndarray  # N m, the regulators' actual moment: evaluation only
+    excitation: str
+    command: np.ndarray
+    x1: np.ndarray
+    z_star: np.ndarray
     twin_seeds: tuple[int, ...]
     excitation_seeds: tuple[int, ...]
-    held_out: tuple[int, ...]  # run indices kept out of training
-    plant: dict[str, Any]  # the PlantModel used for eq. 5 (PlantModel.to_dict())
+    held_out: tuple[int, ...]
+    plant: dict[str, Any]
     params_digest: str
-    normalisation: dict[str, Any] = field(default_factory=dict)  # of the training runs
-    eq5_form: str = "filtered"  # ``reconstruct_hysteresis`` form that made z_star
-    eq5_window: int = MA_WINDOW  # samples, the moving-average window that made z_star
-    excitation: str = ""  # "step" or "sine"; "" = the paper's band of that name
+    normalisation: dict[str, Any]
+    eq5_form: str
+    eq5_window: int
 
-    def __post_init__(self) -> None:
-        if not self.excitation:
-            if self.band not in BANDS:
-                raise ValueError(
-                    f"band must be one of the paper's {tuple(BANDS)} unless its excitation is "
-                    f"given, got {self.band!r}"
-                )
-            object.__setattr__(self, "excitation", BANDS[self.band])
+    def features(self, names: tuple[str, ...], runs: tuple[int, ...] | None = None) -> np.ndarray:
+        """Raw features (runs, samples, len(names)): the subclass's own names."""
+        raise NotImplementedError
+
+    def _check_runs(self) -> None:
+        """The checks of every data set (after its own), and its normalisation where not given."""
         if self.excitation not in ("step", "sine"):
             raise ValueError(f"excitation must be 'step' or 'sine', got {self.excitation!r}")
         if self.eq5_form not in EQ5_FORMS:
             raise ValueError(f"eq5_form must be one of {EQ5_FORMS}, got {self.eq5_form!r}")
-        if not (
-            isinstance(self.eq5_window, int) and self.eq5_window >= 2 and self.eq5_window % 2 == 0
-        ):
-            raise ValueError(f"eq5_window must be an even integer >= 2, got {self.eq5_window!r}")
+        w = self.eq5_window
+        if not (isinstance(w, int) and w >= 2 and w % 2 == 0):
+            raise ValueError(f"eq5_window must be an even integer >= 2, got {w!r}")
         shape = self.x1.shape
-        if len(shape) != 2 or shape[0] < 1 or shape[1] < 2:
-            raise ValueError(f"runs must be (runs >= 1, samples >= 2), got {shape}")
+        axes = (len(self.AXES),) if self.AXES else ()
+        if len(shape) != 2 + len(axes) or shape[0] < 1 or shape[1] < 2 or shape[2:] != axes:
+            dims = ", ".join(["runs >= 1", "samples >= 2", *map(str, axes)])
+            raise ValueError(f"runs must be ({dims}), got {shape}")
         for name in RUN_ARRAYS:
             if getattr(self, name).shape != shape:
                 raise ValueError(f"{name} must have shape {shape}, got {getattr(self, name).shape}")
@@ -216,6 +230,92 @@ class Dataset:
     def train_runs(self) -> tuple[int, ...]:
         return tuple(i for i in range(self.n_runs) if i not in self.held_out)
 
+    def transient_mask(
+        self, *, before: int = MA_WINDOW // 2, after: int = 2 * MA_WINDOW
+    ) -> np.ndarray:
+        """True (runs, samples) within ``before`` samples ahead of and ``after`` samples behind a
+        jump of the command (on any axis: eq. 3's redraws; eq. 4's sines are continuous and have
+        none)."""
+        mask = np.zeros(self.command.shape[:2], dtype=bool)
+        if self.excitation != "step":
+            return mask
+        jumps = np.diff(self.command, axis=1) != 0
+        runs, ks = np.nonzero(np.any(jumps, axis=-1) if self.AXES else jumps)
+        ks = ks + 1  # the first sample of the new value
+        for d in range(-before, after):
+            mask[runs, np.clip(ks + d, 0, self.n_samples - 1)] = True
+        return mask
+
+    def _normalisation(self) -> dict[str, Any]:
+        names = self.NORM_FEATURES
+        f = self.features(names, self.train_runs).reshape(-1, len(names))
+        std = f.std(axis=0)
+        std = np.where(std > 0, std, 1.0)
+        return {
+            "features": list(names),
+            "mean": [float(v) for v in f.mean(axis=0)],
+            "std": [float(v) for v in std],
+            "response_scale": 1.0e4,  # Table I
+            "source": self.NORM_SOURCE,
+        }
+
+    def reconstruction_report(self, runs: tuple[int, ...] | None = None) -> dict[str, float]:
+        """NRMSE(z*, z_true) and NRMSE(z*, z_true_rel) over ``runs`` (default all), on all
+        samples and on the samples outside the step transients; per axis where there are axes
+        (the keys' suffix "_a", "_b")."""
+        rows = list(range(self.n_runs)) if runs is None else list(runs)
+        keep = ~self.transient_mask()[rows]
+        out: dict[str, float] = {}
+        for i, axis in enumerate(self.AXES or ("",)):
+            pick = (..., i) if axis else (...,)
+            suffix = f"_{axis}" if axis else ""
+            zs = self.z_star[rows][pick]
+            for name in ("z_true", "z_true_rel"):
+                ref = getattr(self, name)[rows][pick]
+                out[f"vs_{name}{suffix}"] = nrmse(zs, ref)
+                out[f"vs_{name}_settled{suffix}"] = nrmse(zs[keep], ref[keep])
+        out["settled_fraction"] = float(keep.mean())
+        return out
+
+
+@dataclass(frozen=True)
+class Dataset(DatasetBase):
+    """Runs of one band, arrays (runs, samples), with everything needed to use them later."""
+
+    band: str  # the band's name
+    rate: float  # Hz
+    gamma: float  # N m/bar
+    command: np.ndarray  # bar
+    tau: np.ndarray  # N m, gamma A
+    x1: np.ndarray  # rad (sensor)
+    x2: np.ndarray  # rad/s (sensor)
+    z_star: np.ndarray  # N m, eq. 5 target
+    z_true: np.ndarray  # N m, the twin's truth: evaluation only
+    z_true_rel: np.ndarray  # N m, z_true - z_c(true x1) (``BranchCentre``): evaluation only
+    tau_true: np.ndarray  # N m, the regulators' actual moment: evaluation only
+    twin_seeds: tuple[int, ...]
+    excitation_seeds: tuple[int, ...]
+    held_out: tuple[int, ...]  # run indices kept out of training
+    plant: dict[str, Any]  # the PlantModel used for eq. 5 (PlantModel.to_dict())
+    params_digest: str
+    normalisation: dict[str, Any] = field(default_factory=dict)  # of the training runs
+    eq5_form: str = "filtered"  # ``reconstruct_hysteresis`` form that made z_star
+    eq5_window: int = MA_WINDOW  # samples, the moving-average window that made z_star
+    excitation: str = ""  # "step" or "sine"; "" = the paper's band of that name
+
+    NORM_FEATURES: ClassVar[tuple[str, ...]] = FEATURES
+    NORM_SOURCE: ClassVar[str] = "z-score over the training runs; response 1e4 z (N m)"
+
+    def __post_init__(self) -> None:
+        if not self.excitation:
+            if self.band not in BANDS:
+                raise ValueError(
+                    f"band must be one of the paper's {tuple(BANDS)} unless its excitation is "
+                    f"given, got {self.band!r}"
+                )
+            object.__setattr__(self, "excitation", BANDS[self.band])
+        self._check_runs()
+
     def features(self, names: tuple[str, ...], runs: tuple[int, ...] | None = None) -> np.ndarray:
         """Raw features (runs, samples, len(names)); "tau" is the moment applied over the previous
         sample (zero at k = 0), which is what a controller knows when it needs hat z_k."""
@@ -234,46 +334,6 @@ class Dataset:
     def tau_applied(self) -> np.ndarray:
         """tau_{k-1} (N m): the moment held over the period that ended at t_k (0 at k = 0)."""
         return applied_moment(self.tau)
-
-    def transient_mask(
-        self, *, before: int = MA_WINDOW // 2, after: int = 2 * MA_WINDOW
-    ) -> np.ndarray:
-        """True (runs, samples) within ``before`` samples ahead of and ``after`` samples behind a
-        jump of the command (eq. 3's redraws; eq. 4's sines are continuous and have none)."""
-        mask = np.zeros(self.command.shape, dtype=bool)
-        if self.excitation != "step":
-            return mask
-        runs, ks = np.nonzero(np.diff(self.command, axis=1) != 0)
-        ks = ks + 1  # the first sample of the new value
-        for d in range(-before, after):
-            mask[runs, np.clip(ks + d, 0, self.n_samples - 1)] = True
-        return mask
-
-    def _normalisation(self) -> dict[str, Any]:
-        f = self.features(FEATURES, self.train_runs).reshape(-1, len(FEATURES))
-        std = f.std(axis=0)
-        std = np.where(std > 0, std, 1.0)
-        return {
-            "features": list(FEATURES),
-            "mean": [float(v) for v in f.mean(axis=0)],
-            "std": [float(v) for v in std],
-            "response_scale": 1.0e4,  # Table I
-            "source": "z-score over the training runs; response 1e4 z (N m)",
-        }
-
-    def reconstruction_report(self, runs: tuple[int, ...] | None = None) -> dict[str, float]:
-        """NRMSE(z*, z_true) and NRMSE(z*, z_true_rel) over ``runs`` (default all), on all
-        samples and on the samples outside the step transients."""
-        rows = list(range(self.n_runs)) if runs is None else list(runs)
-        keep = ~self.transient_mask()[rows]
-        zs = self.z_star[rows]
-        out = {}
-        for name in ("z_true", "z_true_rel"):
-            ref = getattr(self, name)[rows]
-            out[f"vs_{name}"] = nrmse(zs, ref)
-            out[f"vs_{name}_settled"] = nrmse(zs[keep], ref[keep])
-        out["settled_fraction"] = float(keep.mean())
-        return out
 
 
 def generate_dataset(
@@ -297,14 +357,7 @@ def generate_dataset(
     on one ``BatchTwin``; ``workers``: its threads (default all cores). ``band``: a ``Band``, or
     the name of one of the paper's."""
     band = as_band(band)
-    if not (n_runs >= 2 and 1 <= n_held_out < n_runs):
-        raise ValueError(
-            f"need n_runs >= 2 and 1 <= n_held_out < n_runs, got {n_runs}, {n_held_out}"
-        )
-    rate = params.sensor.rate
-    n_samples = round(duration * rate)
-    if n_samples < 2 * MA_WINDOW:
-        raise ValueError(f"duration must give >= {2 * MA_WINDOW} samples, got {duration} s")
+    rate, n_samples = _run_samples(params, n_runs, n_held_out, duration)
     seeds = run_seeds(seed, band, n_runs)
     runs = simulate_runs_batched(
         params,
@@ -314,35 +367,64 @@ def generate_dataset(
         nthread=workers or 0,
         progress=progress,
     )
-    arrays: dict[str, Any] = {
-        k: np.stack([r[k] for r in runs]) for k in ("command", "tau", "x1", "x2")
-    }
-    arrays["z_true"] = np.stack([r["z_true"] for r in runs])
-    arrays["tau_true"] = np.stack([r["tau_true"] for r in runs])
-    arrays["z_star"] = reconstruct_hysteresis(
-        arrays["x1"],
-        arrays["x2"],
-        applied_moment(arrays["tau"]),
-        plant,
-        rate=rate,
-        window=eq5_window,
-        form=eq5_form,
+    arrays = _stacked(
+        runs,
+        lambda x1, x2, tau: reconstruct_hysteresis(
+            x1, x2, applied_moment(tau), plant, rate=rate, window=eq5_window, form=eq5_form
+        ),
     )
-    arrays["z_true_rel"] = arrays["z_true"] - centre(np.stack([r["x1_true"] for r in runs]))
+    arrays["z_true_rel"] = arrays["z_true"] - centre(arrays.pop("x1_true"))
     return Dataset(
         band=band.name,
         excitation=band.excitation,
         rate=float(rate),
         gamma=float(runs[0]["gamma"]),
-        twin_seeds=tuple(s[0] for s in seeds),
-        excitation_seeds=tuple(s[1] for s in seeds),
-        held_out=tuple(range(n_runs - n_held_out, n_runs)),
-        plant=plant.to_dict() if hasattr(plant, "to_dict") else {"type": type(plant).__name__},
-        params_digest=params.digest(),
         eq5_form=eq5_form,
         eq5_window=eq5_window,
+        **_provenance(params, plant, seeds, n_held_out),
         **arrays,
     )
+
+
+def _stacked(
+    runs: list[dict[str, np.ndarray]],
+    eq5: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray],
+) -> dict[str, Any]:
+    """The runs' recorded arrays (``_record_run``) stacked (runs, samples, ...), with "z_star":
+    ``eq5`` of the stacked x1, x2 and tau (the commanded moment; eq. 5 takes the applied one)."""
+    arrays = {k: np.stack([r[k] for r in runs]) for k in (*TRUTH_ARRAYS, "command", "tau")}
+    arrays["z_star"] = eq5(arrays["x1"], arrays["x2"], arrays["tau"])
+    return arrays
+
+
+def _run_samples(params: Any, n_runs: int, n_held_out: int, duration: float) -> tuple[float, int]:
+    """(rate in Hz, samples per run) for ``n_runs`` runs of ``duration`` s, the last
+    ``n_held_out`` held out; refused unless one run is left to train on and each is long enough
+    for eq. 5's window."""
+    if not (n_runs >= 2 and 1 <= n_held_out < n_runs):
+        raise ValueError(
+            f"need n_runs >= 2 and 1 <= n_held_out < n_runs, got {n_runs}, {n_held_out}"
+        )
+    rate = params.sensor.rate
+    n_samples = round(duration * rate)
+    if n_samples < 2 * MA_WINDOW:
+        raise ValueError(f"duration must give >= {2 * MA_WINDOW} samples, got {duration} s")
+    return rate, n_samples
+
+
+def _provenance(
+    params: Any, plant: Any, seeds: list[tuple[int, int]], n_held_out: int
+) -> dict[str, Any]:
+    """A generated data set's seeds, held-out runs (the last ``n_held_out``), plant and the
+    parameters' digest, as its fields."""
+    n_runs = len(seeds)
+    return {
+        "twin_seeds": tuple(s[0] for s in seeds),
+        "excitation_seeds": tuple(s[1] for s in seeds),
+        "held_out": tuple(range(n_runs - n_held_out, n_runs)),
+        "plant": plant.to_dict() if hasattr(plant, "to_dict") else {"type": type(plant).__name__},
+        "params_digest": params.digest(),
+    }
 
 
 # ---------------------------------------------------------------------------------------------
@@ -366,16 +448,28 @@ def _paths(path: str | Path) -> tuple[Path, Path]:
 def save_dataset(ds: Dataset, path: str | Path) -> tuple[Path, Path]:
     """Write ``path``.npz and ``path``.json atomically (arrays first; the JSON holds their hash,
     and its own ``content_sha256`` covers everything else in it, the npz hash included)."""
-    npz, meta_path = _paths(path)
-    arrays: dict[str, Any] = {name: np.ascontiguousarray(getattr(ds, name)) for name in RUN_ARRAYS}
-    arrays["t"] = ds.t
-    atomic_write(npz, lambda tmp: np.savez(tmp, **arrays))  # numeric arrays: no pickles
     meta = {
         "format": FORMAT,
         "band": ds.band,
         "excitation": ds.excitation,
         "rate": ds.rate,
         "gamma": ds.gamma,
+        **_runs_meta(ds),
+        "reconstruction": {
+            "eq": 5,
+            "form": ds.eq5_form,
+            "moving_average_window": ds.eq5_window,
+            "tau": "gamma A_{k-1}, the moment held over [t_{k-1}, t_k)",
+            "nrmse": ds.reconstruction_report(),
+        },
+    }
+    return _write(ds, path, meta)
+
+
+def _runs_meta(ds: DatasetBase) -> dict[str, Any]:
+    """The metadata of every data set's runs: their count and length, seeds, held-out runs,
+    normalisation, plant and the parameters' digest."""
+    return {
         "n_runs": ds.n_runs,
         "n_samples": ds.n_samples,
         "duration_per_run_s": ds.n_samples / ds.rate,
@@ -385,13 +479,18 @@ def save_dataset(ds: Dataset, path: str | Path) -> tuple[Path, Path]:
         "normalisation": ds.normalisation,
         "plant": ds.plant,
         "params_digest": ds.params_digest,
-        "reconstruction": {
-            "eq": 5,
-            "form": ds.eq5_form,
-            "moving_average_window": ds.eq5_window,
-            "tau": "gamma A_{k-1}, the moment held over [t_{k-1}, t_k)",
-            "nrmse": ds.reconstruction_report(),
-        },
+    }
+
+
+def _write(ds: DatasetBase, path: str | Path, meta: dict[str, Any]) -> tuple[Path, Path]:
+    """Write ``path``.npz (``RUN_ARRAYS`` and "t", numeric arrays: no pickles), then
+    ``path``.json: ``meta``, the arrays' shapes and the npz's sha256, sealed (``seal_json``)."""
+    npz, meta_path = _paths(path)
+    arrays: dict[str, Any] = {name: np.ascontiguousarray(getattr(ds, name)) for name in RUN_ARRAYS}
+    arrays["t"] = ds.t
+    atomic_write(npz, lambda tmp: np.savez(tmp, **arrays))
+    meta = {
+        **meta,
         "arrays": {name: list(a.shape) for name, a in arrays.items()},
         "npz_sha256": _sha256(npz),
     }
@@ -399,31 +498,47 @@ def save_dataset(ds: Dataset, path: str | Path) -> tuple[Path, Path]:
     return npz, meta_path
 
 
-def _check_meta(meta: dict[str, Any], check: FileCheck) -> dict[str, Any]:
-    """The metadata's fields, type and range checked (after its digest matched)."""
+def _check_gamma(meta: dict[str, Any], check: FileCheck) -> None:
+    check.number(check.get(meta, "gamma"), "gamma", lo=0.0, lo_open=True)
+
+
+def _check_meta(
+    meta: dict[str, Any],
+    check: FileCheck,
+    *,
+    bands: dict[str, str] = BANDS,
+    features: tuple[str, ...] = FEATURES,
+    form_required: bool = False,
+    own: Callable[[dict[str, Any], FileCheck], None] = _check_gamma,
+) -> dict[str, Any]:
+    """The metadata's fields, type and range checked (after its digest matched): a band of
+    ``bands`` keeps its excitation; ``own`` checks the fields of its kind of data set (the
+    plane's: gamma) after the rate; normalisation features from ``features``; the eq. 5 form
+    only where ``form_required`` (a planar file may predate it)."""
     band = check.string(check.get(meta, "band"), "band")
     if not is_band_name(band):
         raise check.error("band", band, "a band name (lower-case letters, digits and '_')")
-    kinds = (BANDS[band],) if band in BANDS else ("step", "sine")  # the paper's keep their own
+    kinds = (bands[band],) if band in bands else ("step", "sine")  # the paper's keep their own
     check.string(check.get(meta, "excitation"), "excitation", kinds)
     check.number(check.get(meta, "rate"), "rate", lo=0.0, lo_open=True)
-    check.number(check.get(meta, "gamma"), "gamma", lo=0.0, lo_open=True)
+    own(meta, check)
     n_runs = check.integer(check.get(meta, "n_runs"), "n_runs", lo=1)
     check.integer(check.get(meta, "n_samples"), "n_samples", lo=2)
     for name in ("twin_seeds", "excitation_seeds"):
         check.integers(check.get(meta, name), name, length=n_runs)
     check.integers(check.get(meta, "held_out"), "held_out")
     norm = check.mapping(check.get(meta, "normalisation"), "normalisation")
-    if norm:  # empty: the Dataset computes it again from the runs
+    if norm:  # empty: the data set computes it again from the runs
         check.mapping(norm, "normalisation", ("features", "mean", "std"))
-        n = len(check.strings(norm["features"], "normalisation.features", FEATURES))
+        n = len(check.strings(norm["features"], "normalisation.features", features))
         check.numbers(norm["mean"], "normalisation.mean", length=n)
         check.numbers(norm["std"], "normalisation.std", length=n, lo=0.0, lo_open=True)
     check.mapping(check.get(meta, "plant"), "plant")
     check.string(check.get(meta, "params_digest"), "params_digest")
     rec = check.mapping(check.get(meta, "reconstruction"), "reconstruction")
-    if "form" in rec:
-        check.string(rec["form"], "reconstruction.form", EQ5_FORMS)
+    if form_required or "form" in rec:
+        form = check.get(rec, "form", "reconstruction.form")
+        check.string(form, "reconstruction.form", EQ5_FORMS)
     check.integer(
         check.get(rec, "moving_average_window", "reconstruction.moving_average_window"),
         "reconstruction.moving_average_window",
@@ -442,19 +557,40 @@ def load_dataset(
 ) -> Dataset:
     """Read a data set written by ``save_dataset``; fail clearly on a truncated, mismatched,
     edited or foreign file, or when ``band`` / ``params_digest`` are given and differ."""
+    return _load(path, FORMAT, _check_meta, _dataset_from, band=band, params_digest=params_digest)
+
+
+_D = TypeVar("_D", bound=DatasetBase)
+
+
+def _load(
+    path: str | Path,
+    fmt: str,
+    check_meta: Callable[[dict[str, Any], FileCheck], dict[str, Any]],
+    build: Callable[[dict[str, Any], dict[str, np.ndarray]], _D],
+    *,
+    band: str | None,
+    params_digest: str | None,
+    axes: tuple[int, ...] = (),
+    remedy: str = _REMEDY,
+) -> _D:
+    """Read the files of a data set of format ``fmt``: the JSON's content digest, its fields
+    (``check_meta``), ``band`` and ``params_digest`` where given, the npz's sha256, its arrays
+    (present, of the shapes the JSON gives, finite floats, runs (runs, samples, *axes), times at
+    the rate); then ``build`` the data set from them, its own checks failing clearly too."""
     npz, meta_path = _paths(path)
     for p in (npz, meta_path):
         if not p.exists():
             raise FileNotFoundError(f"data set file missing: {p}")
-    check = FileCheck(meta_path, "regenerate the data (`srm train`)")
+    check = FileCheck(meta_path, remedy)
     try:
         meta = json.loads(meta_path.read_text())
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise ValueError(f"{meta_path}: not valid JSON (truncated?): {exc}") from None
-    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+    if not isinstance(meta, dict) or meta.get("format") != fmt:
         got = meta.get("format") if isinstance(meta, dict) else type(meta).__name__
-        raise ValueError(f"{meta_path}: expected format {FORMAT!r}, got {got!r}")
-    meta = _check_meta(check.verify_digest(meta), check)
+        raise ValueError(f"{meta_path}: expected format {fmt!r}, got {got!r}")
+    meta = check_meta(check.verify_digest(meta), check)
     if band is not None and meta["band"] != band:
         raise ValueError(f"{meta_path}: expected band {band!r}, got {meta['band']!r}")
     if params_digest is not None and meta["params_digest"] != params_digest:
@@ -466,8 +602,7 @@ def load_dataset(
     if digest != meta["npz_sha256"]:
         raise ValueError(
             f"{npz}: contents do not match {meta_path.name} (sha256 {digest[:12]}... vs "
-            f"{meta['npz_sha256'][:12]}...): truncated, or from another run; regenerate the "
-            "data (`srm train`)"
+            f"{meta['npz_sha256'][:12]}...): truncated, or from another run; {remedy}"
         )
     try:
         with np.load(npz, allow_pickle=False) as f:
@@ -478,41 +613,44 @@ def load_dataset(
     for name in (*RUN_ARRAYS, "t"):
         if name not in arrays:
             raise ValueError(f"{npz}: missing array {name!r}")
-        if arrays[name].shape != expected.get(name):
+        a = arrays[name]
+        if a.shape != expected.get(name):
             raise ValueError(
-                f"{npz}: array {name!r} has shape {arrays[name].shape}, metadata says "
-                f"{expected.get(name)}"
+                f"{npz}: array {name!r} has shape {a.shape}, metadata says {expected.get(name)}"
             )
-        if arrays[name].dtype.kind != "f" or not np.isfinite(arrays[name]).all():
+        if a.dtype.kind != "f" or not np.isfinite(a).all():
             raise ValueError(
-                f"{npz}: array {name!r} must hold finite floats, got dtype {arrays[name].dtype}"
-                f" with {int(np.size(arrays[name]) - np.isfinite(arrays[name]).sum())} "
-                "non-finite values"
+                f"{npz}: array {name!r} must hold finite floats, got dtype {a.dtype} with "
+                f"{int(a.size - np.isfinite(a).sum())} non-finite values"
             )
-    shape = (meta["n_runs"], meta["n_samples"])
+    shape = (meta["n_runs"], meta["n_samples"], *axes)
     if arrays["x1"].shape != shape:
         raise ValueError(f"{npz}: runs have shape {arrays['x1'].shape}, metadata says {shape}")
     if not math.isclose(float(arrays["t"][1] - arrays["t"][0]), 1.0 / meta["rate"]):
         raise ValueError(f"{npz}: sample times do not match rate {meta['rate']} Hz")
     try:
-        return _dataset_from(meta, arrays)
-    except ValueError as exc:  # the Dataset's own cross-field checks (held_out, eq5_window...)
-        raise ValueError(f"{meta_path}: {exc}; regenerate the data (`srm train`)") from None
+        return build(meta, arrays)
+    except ValueError as exc:  # the data set's own cross-field checks (held_out, eq5_window...)
+        raise ValueError(f"{meta_path}: {exc}; {remedy}") from None
 
 
 def _dataset_from(meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> Dataset:
-    return Dataset(
-        band=meta["band"],
-        excitation=meta["excitation"],
-        rate=float(meta["rate"]),
-        gamma=float(meta["gamma"]),
-        twin_seeds=tuple(meta["twin_seeds"]),
-        excitation_seeds=tuple(meta["excitation_seeds"]),
-        held_out=tuple(meta["held_out"]),
-        plant=meta["plant"],
-        params_digest=meta["params_digest"],
-        normalisation=meta["normalisation"],
-        eq5_form=meta["reconstruction"].get("form", "paper"),
-        eq5_window=int(meta["reconstruction"]["moving_average_window"]),
+    return Dataset(gamma=float(meta["gamma"]), **_stored_fields(meta, arrays))
+
+
+def _stored_fields(meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> dict[str, Any]:
+    """The fields every data set reads back from its checked metadata and arrays."""
+    return {
+        "band": meta["band"],
+        "excitation": meta["excitation"],
+        "rate": float(meta["rate"]),
+        "twin_seeds": tuple(meta["twin_seeds"]),
+        "excitation_seeds": tuple(meta["excitation_seeds"]),
+        "held_out": tuple(meta["held_out"]),
+        "plant": meta["plant"],
+        "params_digest": meta["params_digest"],
+        "normalisation": meta["normalisation"],
+        "eq5_form": meta["reconstruction"].get("form", "paper"),
+        "eq5_window": int(meta["reconstruction"]["moving_average_window"]),
         **{name: arrays[name] for name in RUN_ARRAYS},
-    )
+    }

@@ -16,33 +16,42 @@ tau_true, and z_true_rel = z_true - z_c(x1_true) per axis where a branch centre 
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, cast
+from typing import Any, ClassVar
 
 import numpy as np
-from srm.learn.bands import Band, is_band_name
-from srm.learn.dataset import _paths, _sha256, as_band
+from srm.learn.bands import Band
+from srm.learn.dataset import RUN_ARRAYS as RUN_ARRAYS  # the planar names, each (..., 2) here
+from srm.learn.dataset import (
+    DatasetBase,
+    _check_meta,
+    _load,
+    _provenance,
+    _record_run,
+    _run_samples,
+    _runs_meta,
+    _spawn_seeds,
+    _stacked,
+    _stored_fields,
+    _write,
+    as_band,
+)
 from srm.learn.excitation import EXCITATION_KINDS_2D, excitation_2d
 from srm.learn.targets import (
-    EQ5_FORMS,
     MA_WINDOW,
     BranchCentre,
     Plant2D,
-    nrmse,
     reconstruct_hysteresis_2d,
 )
-from srm.twin.atomic import FileCheck, atomic_write, atomic_write_json, is_sha256, seal_json
+from srm.twin.atomic import FileCheck
 
 FORMAT = "srm-lstm-dataset-2d/1"
 AXES = ("a", "b")
-RUN_ARRAYS = ("command", "tau", "x1", "x2", "z_star", "z_true", "z_true_rel", "tau_true")
 # What an estimator may read, in SI units, per axis: x1 (rad), x2 (rad/s), tau (N m, the moment
 # applied over the previous sample).
 FEATURES_2D = ("x1_a", "x1_b", "x2_a", "x2_b", "tau_a", "tau_b")
-TRUTH_ARRAYS = ("x1", "x2", "x1_true", "z_true", "tau_true")  # recorded per sample, (n, 2)
 _REMEDY = "regenerate the data (generate_dataset_2d)"
 
 
@@ -71,12 +80,9 @@ def run_seeds_2d(seed: int, band: str | Band, kind: str, n_runs: int) -> list[tu
     repeat) and the kind's index from the other kind's."""
     if kind not in EXCITATION_KINDS_2D:
         raise ValueError(f"kind must be one of {EXCITATION_KINDS_2D}, got {kind!r}")
-    words = [int(seed), as_band(band).index, 2, EXCITATION_KINDS_2D.index(kind)]
-    root = np.random.SeedSequence(words)
-    return [
-        cast(tuple[int, int], tuple(int(v) for v in child.generate_state(2)))
-        for child in root.spawn(n_runs)
-    ]
+    return _spawn_seeds(
+        [int(seed), as_band(band).index, 2, EXCITATION_KINDS_2D.index(kind)], n_runs
+    )
 
 
 def simulate_run_2d(
@@ -99,18 +105,7 @@ def simulate_run_2d(
     command = band_excitation_2d(
         band, kind, n_samples, rate=rate, rng=np.random.default_rng(excitation_seed)
     )
-    out = {k: np.empty((n_samples, 2)) for k in TRUTH_ARRAYS}
-    m = twin.reset()
-    for k in range(n_samples):
-        truth = twin.truth()
-        out["x1"][k], out["x2"][k], out["x1_true"][k] = m.x1, m.x2, truth.x1
-        out["z_true"][k], out["tau_true"][k] = truth.z_true, truth.tau
-        m = twin.step(command[k])
-    gamma = np.asarray(twin.gamma, dtype=float)
-    out["command"] = command
-    out["tau"] = gamma * command
-    out["gamma"] = gamma.copy()
-    return out
+    return _record_run(twin, command, lambda row: row)
 
 
 def applied_moment_2d(tau: np.ndarray) -> np.ndarray:
@@ -126,7 +121,7 @@ def applied_moment_2d(tau: np.ndarray) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class Dataset2D:
+class Dataset2D(DatasetBase):
     """Runs of one band and 2-D excitation kind, arrays (runs, samples, 2), and their provenance."""
 
     band: str  # the band's name (its eq. 3 / eq. 4 excitation and options)
@@ -152,52 +147,17 @@ class Dataset2D:
     eq5_form: str = "filtered"
     eq5_window: int = MA_WINDOW
 
+    NORM_FEATURES: ClassVar[tuple[str, ...]] = FEATURES_2D
+    NORM_SOURCE: ClassVar[str] = "z-score over the training runs; response 1e4 z (N m) per axis"
+    AXES: ClassVar[tuple[str, ...]] = AXES
+
     def __post_init__(self) -> None:
         object.__setattr__(self, "gamma", tuple(float(g) for g in self.gamma))
         if len(self.gamma) != 2 or not all(math.isfinite(g) and g > 0 for g in self.gamma):
             raise ValueError(f"gamma must be two numbers > 0 (N m/bar), got {self.gamma!r}")
         if self.kind not in EXCITATION_KINDS_2D:
             raise ValueError(f"kind must be one of {EXCITATION_KINDS_2D}, got {self.kind!r}")
-        if self.excitation not in ("step", "sine"):
-            raise ValueError(f"excitation must be 'step' or 'sine', got {self.excitation!r}")
-        if self.eq5_form not in EQ5_FORMS:
-            raise ValueError(f"eq5_form must be one of {EQ5_FORMS}, got {self.eq5_form!r}")
-        w = self.eq5_window
-        if not (isinstance(w, int) and w >= 2 and w % 2 == 0):
-            raise ValueError(f"eq5_window must be an even integer >= 2, got {w!r}")
-        shape = self.x1.shape
-        if len(shape) != 3 or shape[0] < 1 or shape[1] < 2 or shape[2] != 2:
-            raise ValueError(f"runs must be (runs >= 1, samples >= 2, 2), got {shape}")
-        for name in RUN_ARRAYS:
-            if getattr(self, name).shape != shape:
-                raise ValueError(f"{name} must have shape {shape}, got {getattr(self, name).shape}")
-        for name in ("twin_seeds", "excitation_seeds"):
-            if len(getattr(self, name)) != shape[0]:
-                raise ValueError(f"{name} needs {shape[0]} entries, got {len(getattr(self, name))}")
-        if any(not 0 <= i < shape[0] for i in self.held_out) or len(self.held_out) >= shape[0]:
-            raise ValueError(
-                f"held_out must name run indices in [0, {shape[0]}) and leave one for training, "
-                f"got {self.held_out}"
-            )
-        if not self.normalisation:
-            object.__setattr__(self, "normalisation", self._normalisation())
-
-    @property
-    def n_runs(self) -> int:
-        return self.x1.shape[0]
-
-    @property
-    def n_samples(self) -> int:
-        return self.x1.shape[1]
-
-    @property
-    def t(self) -> np.ndarray:
-        """Sample times (s), (samples,)."""
-        return np.arange(self.n_samples) / self.rate
-
-    @property
-    def train_runs(self) -> tuple[int, ...]:
-        return tuple(i for i in range(self.n_runs) if i not in self.held_out)
+        self._check_runs()
 
     @property
     def tau_applied(self) -> np.ndarray:
@@ -216,47 +176,6 @@ class Dataset2D:
             source = self.tau_applied if quantity == "tau" else getattr(self, quantity)
             cols.append(source[..., AXES.index(axis)])
         return np.stack(cols, axis=-1)[list(runs)]
-
-    def transient_mask(
-        self, *, before: int = MA_WINDOW // 2, after: int = 2 * MA_WINDOW
-    ) -> np.ndarray:
-        """True (runs, samples) within ``before`` samples ahead of and ``after`` behind a jump of
-        the command on either axis (eq. 3's redraws; eq. 4's sines have none)."""
-        mask = np.zeros(self.command.shape[:2], dtype=bool)
-        if self.excitation != "step":
-            return mask
-        runs, ks = np.nonzero(np.any(np.diff(self.command, axis=1) != 0, axis=-1))
-        ks = ks + 1  # the first sample of the new value
-        for d in range(-before, after):
-            mask[runs, np.clip(ks + d, 0, self.n_samples - 1)] = True
-        return mask
-
-    def _normalisation(self) -> dict[str, Any]:
-        f = self.features(FEATURES_2D, self.train_runs).reshape(-1, len(FEATURES_2D))
-        std = f.std(axis=0)
-        std = np.where(std > 0, std, 1.0)
-        return {
-            "features": list(FEATURES_2D),
-            "mean": [float(v) for v in f.mean(axis=0)],
-            "std": [float(v) for v in std],
-            "response_scale": 1.0e4,  # Table I
-            "source": "z-score over the training runs; response 1e4 z (N m) per axis",
-        }
-
-    def reconstruction_report(self, runs: tuple[int, ...] | None = None) -> dict[str, float]:
-        """Per axis, NRMSE(z*, z_true) and NRMSE(z*, z_true_rel) over ``runs`` (default all), on
-        all samples and outside the step transients ("vs_z_true_a" .. "vs_z_true_rel_settled_b")."""
-        rows = list(range(self.n_runs)) if runs is None else list(runs)
-        keep = ~self.transient_mask()[rows]
-        out: dict[str, float] = {}
-        for i, axis in enumerate(AXES):
-            zs = self.z_star[rows][..., i]
-            for name in ("z_true", "z_true_rel"):
-                ref = getattr(self, name)[rows][..., i]
-                out[f"vs_{name}_{axis}"] = nrmse(zs, ref)
-                out[f"vs_{name}_settled_{axis}"] = nrmse(zs[keep], ref[keep])
-        out["settled_fraction"] = float(keep.mean())
-        return out
 
 
 def generate_dataset_2d(
@@ -279,14 +198,7 @@ def generate_dataset_2d(
     last ``n_held_out`` held out) and reconstruct z* by eq. 5 in vector form with ``plant`` (a
     ``PlantModel2D``). ``centres``: the twin's branch centre per axis (z_true_rel), if known."""
     band = as_band(band)
-    if not (n_runs >= 2 and 1 <= n_held_out < n_runs):
-        raise ValueError(
-            f"need n_runs >= 2 and 1 <= n_held_out < n_runs, got {n_runs}, {n_held_out}"
-        )
-    rate = params.sensor.rate
-    n_samples = round(duration * rate)
-    if n_samples < 2 * MA_WINDOW:
-        raise ValueError(f"duration must give >= {2 * MA_WINDOW} samples, got {duration} s")
+    rate, n_samples = _run_samples(params, n_runs, n_held_out, duration)
     seeds = run_seeds_2d(seed, band, kind, n_runs)
     iterator: Any = seeds
     if progress:
@@ -305,20 +217,13 @@ def generate_dataset_2d(
         )
         for ts, es in iterator
     ]
-    arrays: dict[str, Any] = {
-        k: np.stack([r[k] for r in runs]) for k in ("command", "tau", "x1", "x2", "z_true")
-    }
-    arrays["tau_true"] = np.stack([r["tau_true"] for r in runs])
-    arrays["z_star"] = reconstruct_hysteresis_2d(
-        arrays["x1"],
-        arrays["x2"],
-        applied_moment_2d(arrays["tau"]),
-        plant,
-        rate=rate,
-        window=eq5_window,
-        form=eq5_form,
+    arrays = _stacked(
+        runs,
+        lambda x1, x2, tau: reconstruct_hysteresis_2d(
+            x1, x2, applied_moment_2d(tau), plant, rate=rate, window=eq5_window, form=eq5_form
+        ),
     )
-    x1_true = np.stack([r["x1_true"] for r in runs])
+    x1_true = arrays.pop("x1_true")
     rel = arrays["z_true"].copy()
     if centres is not None:
         for i, centre in enumerate(centres):
@@ -331,14 +236,10 @@ def generate_dataset_2d(
         excitation=band.excitation,
         rate=float(rate),
         gamma=(float(gamma[0]), float(gamma[1])),
-        twin_seeds=tuple(s[0] for s in seeds),
-        excitation_seeds=tuple(s[1] for s in seeds),
-        held_out=tuple(range(n_runs - n_held_out, n_runs)),
-        plant=plant.to_dict() if hasattr(plant, "to_dict") else {"type": type(plant).__name__},
-        params_digest=params.digest(),
         branch_centre=centres is not None,
         eq5_form=eq5_form,
         eq5_window=eq5_window,
+        **_provenance(params, plant, seeds, n_held_out),
         **arrays,
     )
 
@@ -351,10 +252,6 @@ def generate_dataset_2d(
 
 def save_dataset_2d(ds: Dataset2D, path: str | Path) -> tuple[Path, Path]:
     """Write ``path``.npz and ``path``.json atomically (arrays first, then the sealed JSON)."""
-    npz, meta_path = _paths(path)
-    arrays: dict[str, Any] = {name: np.ascontiguousarray(getattr(ds, name)) for name in RUN_ARRAYS}
-    arrays["t"] = ds.t
-    atomic_write(npz, lambda tmp: np.savez(tmp, **arrays))  # numeric arrays: no pickles
     meta = {
         "format": FORMAT,
         "band": ds.band,
@@ -362,15 +259,7 @@ def save_dataset_2d(ds: Dataset2D, path: str | Path) -> tuple[Path, Path]:
         "excitation": ds.excitation,
         "rate": ds.rate,
         "gamma": list(ds.gamma),
-        "n_runs": ds.n_runs,
-        "n_samples": ds.n_samples,
-        "duration_per_run_s": ds.n_samples / ds.rate,
-        "twin_seeds": list(ds.twin_seeds),
-        "excitation_seeds": list(ds.excitation_seeds),
-        "held_out": list(ds.held_out),
-        "normalisation": ds.normalisation,
-        "plant": ds.plant,
-        "params_digest": ds.params_digest,
+        **_runs_meta(ds),
         "branch_centre": ds.branch_centre,
         "reconstruction": {
             "eq": 5,
@@ -380,52 +269,34 @@ def save_dataset_2d(ds: Dataset2D, path: str | Path) -> tuple[Path, Path]:
             "tau": "gamma o A_{k-1}, the moment held over [t_{k-1}, t_k)",
             "nrmse": ds.reconstruction_report(),
         },
-        "arrays": {name: list(a.shape) for name, a in arrays.items()},
-        "npz_sha256": _sha256(npz),
     }
-    atomic_write_json(meta_path, seal_json(meta))
-    return npz, meta_path
+    return _write(ds, path, meta)
 
 
-def _check_meta(meta: dict[str, Any], check: FileCheck) -> dict[str, Any]:
-    """The metadata's fields, type and range checked (after its digest matched)."""
-    band = check.string(check.get(meta, "band"), "band")
-    if not is_band_name(band):
-        raise check.error("band", band, "a band name (lower-case letters, digits and '_')")
+def _check_own(meta: dict[str, Any], check: FileCheck) -> None:
+    """The 2-D data set's own fields: its excitation kind, gamma per axis, branch centre."""
     check.string(check.get(meta, "kind"), "kind", EXCITATION_KINDS_2D)
-    check.string(check.get(meta, "excitation"), "excitation", ("step", "sine"))
-    check.number(check.get(meta, "rate"), "rate", lo=0.0, lo_open=True)
     for v in check.numbers(check.get(meta, "gamma"), "gamma", length=2):
         if not v > 0:
             raise check.error("gamma", meta["gamma"], "two numbers > 0 (N m/bar)")
-    n_runs = check.integer(check.get(meta, "n_runs"), "n_runs", lo=1)
-    check.integer(check.get(meta, "n_samples"), "n_samples", lo=2)
-    for name in ("twin_seeds", "excitation_seeds"):
-        check.integers(check.get(meta, name), name, length=n_runs)
-    check.integers(check.get(meta, "held_out"), "held_out")
-    norm = check.mapping(check.get(meta, "normalisation"), "normalisation")
-    if norm:  # empty: the Dataset2D computes it again from the runs
-        check.mapping(norm, "normalisation", ("features", "mean", "std"))
-        n = len(check.strings(norm["features"], "normalisation.features", FEATURES_2D))
-        check.numbers(norm["mean"], "normalisation.mean", length=n)
-        check.numbers(norm["std"], "normalisation.std", length=n, lo=0.0, lo_open=True)
-    check.mapping(check.get(meta, "plant"), "plant")
-    check.string(check.get(meta, "params_digest"), "params_digest")
     if not isinstance(check.get(meta, "branch_centre"), bool):
         raise check.error("branch_centre", meta["branch_centre"], "true or false")
-    rec = check.mapping(check.get(meta, "reconstruction"), "reconstruction")
-    check.string(check.get(rec, "form", "reconstruction.form"), "reconstruction.form", EQ5_FORMS)
-    check.integer(
-        check.get(rec, "moving_average_window", "reconstruction.moving_average_window"),
-        "reconstruction.moving_average_window",
-        lo=2,
+
+
+def _check_meta_2d(meta: dict[str, Any], check: FileCheck) -> dict[str, Any]:
+    """The planar metadata checks with the 2-D fields, features and a required eq. 5 form."""
+    return _check_meta(
+        meta, check, bands={}, features=FEATURES_2D, form_required=True, own=_check_own
     )
-    shapes = check.mapping(check.get(meta, "arrays"), "arrays", (*RUN_ARRAYS, "t"))
-    for name, shape in shapes.items():
-        check.integers(shape, f"arrays.{name}")
-    if not is_sha256(check.get(meta, "npz_sha256")):
-        raise check.error("npz_sha256", meta["npz_sha256"], "64 lower-case hex digits")
-    return meta
+
+
+def _dataset_2d_from(meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> Dataset2D:
+    return Dataset2D(
+        kind=meta["kind"],
+        gamma=(float(meta["gamma"][0]), float(meta["gamma"][1])),
+        branch_centre=meta["branch_centre"],
+        **_stored_fields(meta, arrays),
+    )
 
 
 def load_dataset_2d(
@@ -434,73 +305,13 @@ def load_dataset_2d(
     """Read a data set written by ``save_dataset_2d``, with the planar ``load_dataset``'s checks:
     the JSON's content digest, its fields, the npz's sha256, the arrays' shapes and finiteness;
     fail clearly when ``band`` / ``params_digest`` are given and differ."""
-    npz, meta_path = _paths(path)
-    for p in (npz, meta_path):
-        if not p.exists():
-            raise FileNotFoundError(f"data set file missing: {p}")
-    check = FileCheck(meta_path, _REMEDY)
-    try:
-        meta = json.loads(meta_path.read_text())
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{meta_path}: not valid JSON (truncated?): {exc}") from None
-    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-        got = meta.get("format") if isinstance(meta, dict) else type(meta).__name__
-        raise ValueError(f"{meta_path}: expected format {FORMAT!r}, got {got!r}")
-    meta = _check_meta(check.verify_digest(meta), check)
-    if band is not None and meta["band"] != band:
-        raise ValueError(f"{meta_path}: expected band {band!r}, got {meta['band']!r}")
-    if params_digest is not None and meta["params_digest"] != params_digest:
-        raise ValueError(
-            f"{meta_path}: generated with parameters {meta['params_digest']}, expected "
-            f"{params_digest}; {_REMEDY}"
-        )
-    digest = _sha256(npz)
-    if digest != meta["npz_sha256"]:
-        raise ValueError(
-            f"{npz}: contents do not match {meta_path.name} (sha256 {digest[:12]}... vs "
-            f"{meta['npz_sha256'][:12]}...): truncated, or from another run; {_REMEDY}"
-        )
-    try:
-        with np.load(npz, allow_pickle=False) as f:
-            arrays = {k: f[k] for k in f.files}
-    except Exception as exc:
-        raise ValueError(f"{npz}: unreadable data file ({exc})") from None
-    expected = {k: tuple(v) for k, v in meta["arrays"].items()}
-    for name in (*RUN_ARRAYS, "t"):
-        if name not in arrays:
-            raise ValueError(f"{npz}: missing array {name!r}")
-        a = arrays[name]
-        if a.shape != expected.get(name):
-            raise ValueError(
-                f"{npz}: array {name!r} has shape {a.shape}, metadata says {expected.get(name)}"
-            )
-        if a.dtype.kind != "f" or not np.isfinite(a).all():
-            raise ValueError(
-                f"{npz}: array {name!r} must hold finite floats, got dtype {a.dtype} with "
-                f"{int(a.size - np.isfinite(a).sum())} non-finite values"
-            )
-    shape = (meta["n_runs"], meta["n_samples"], 2)
-    if arrays["x1"].shape != shape:
-        raise ValueError(f"{npz}: runs have shape {arrays['x1'].shape}, metadata says {shape}")
-    if not math.isclose(float(arrays["t"][1] - arrays["t"][0]), 1.0 / meta["rate"]):
-        raise ValueError(f"{npz}: sample times do not match rate {meta['rate']} Hz")
-    try:
-        return Dataset2D(
-            band=meta["band"],
-            kind=meta["kind"],
-            excitation=meta["excitation"],
-            rate=float(meta["rate"]),
-            gamma=(float(meta["gamma"][0]), float(meta["gamma"][1])),
-            twin_seeds=tuple(meta["twin_seeds"]),
-            excitation_seeds=tuple(meta["excitation_seeds"]),
-            held_out=tuple(meta["held_out"]),
-            plant=meta["plant"],
-            params_digest=meta["params_digest"],
-            branch_centre=meta["branch_centre"],
-            normalisation=meta["normalisation"],
-            eq5_form=meta["reconstruction"]["form"],
-            eq5_window=int(meta["reconstruction"]["moving_average_window"]),
-            **{name: arrays[name] for name in RUN_ARRAYS},
-        )
-    except ValueError as exc:  # the Dataset2D's own cross-field checks (held_out, window...)
-        raise ValueError(f"{meta_path}: {exc}; {_REMEDY}") from None
+    return _load(
+        path,
+        FORMAT,
+        _check_meta_2d,
+        _dataset_2d_from,
+        band=band,
+        params_digest=params_digest,
+        axes=(2,),
+        remedy=_REMEDY,
+    )

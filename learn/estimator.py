@@ -16,7 +16,7 @@ import hashlib
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, cast
+from typing import Any, ClassVar, Generic, Self, TypeVar, cast
 
 import numpy as np
 import torch
@@ -33,37 +33,47 @@ INPUTS = (*FEATURES, "f_ref")
 
 
 @dataclass(frozen=True)
-class EstimatorConfig:
+class _NetworkConfig:
+    """Table I's network settings as both estimators check and store them: the feature names
+    (from the class's ``INPUTS``), the LSTM's hidden units and the response scaling."""
+
+    features: tuple[str, ...]
+    hidden_size: int
+    response_scale: float
+    INPUTS: ClassVar[tuple[str, ...]] = ()  # the names a feature may take
+
+    def __post_init__(self) -> None:
+        name = type(self).__name__
+        feats = tuple(self.features)
+        object.__setattr__(self, "features", feats)
+        if not feats or len(set(feats)) != len(feats) or any(f not in self.INPUTS for f in feats):
+            raise ValueError(
+                f"{name}.features must be distinct names from {self.INPUTS}, got {feats!r}"
+            )
+        if not (isinstance(self.hidden_size, int) and 1 <= self.hidden_size <= 256):
+            raise ValueError(
+                f"{name}.hidden_size must be an integer in [1, 256], got {self.hidden_size!r}"
+            )
+        if not (math.isfinite(self.response_scale) and self.response_scale > 0):
+            raise ValueError(f"{name}.response_scale must be > 0, got {self.response_scale!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {**dataclasses.asdict(self), "features": list(self.features)}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Self:
+        return cls(**{**data, "features": tuple(data["features"])})
+
+
+@dataclass(frozen=True)
+class EstimatorConfig(_NetworkConfig):
     """Table I network configuration."""
 
     features: tuple[str, ...] = ("x1", "x2")  # Table I: X1, X2; "tau" adds the input, "f_ref" the
     # reference's dominant frequency (the frequency-aware estimator)
     hidden_size: int = 5  # Table I: 5 hidden units
     response_scale: float = 1.0e4  # Table I: response scaling 10^4 x (network output = 1e4 z / N m)
-
-    def __post_init__(self) -> None:
-        feats = tuple(self.features)
-        object.__setattr__(self, "features", feats)
-        if not feats or len(set(feats)) != len(feats) or any(f not in INPUTS for f in feats):
-            raise ValueError(
-                f"EstimatorConfig.features must be distinct names from {INPUTS}, got {feats!r}"
-            )
-        if not (isinstance(self.hidden_size, int) and 1 <= self.hidden_size <= 256):
-            raise ValueError(
-                "EstimatorConfig.hidden_size must be an integer in [1, 256], "
-                f"got {self.hidden_size!r}"
-            )
-        if not (math.isfinite(self.response_scale) and self.response_scale > 0):
-            raise ValueError(
-                f"EstimatorConfig.response_scale must be > 0, got {self.response_scale!r}"
-            )
-
-    def to_dict(self) -> dict[str, Any]:
-        return {**dataclasses.asdict(self), "features": list(self.features)}
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> EstimatorConfig:
-        return cls(**{**data, "features": tuple(data["features"])})
+    INPUTS: ClassVar[tuple[str, ...]] = INPUTS
 
 
 @dataclass(frozen=True)
@@ -104,33 +114,40 @@ class Normalisation:
         return cls(tuple(data["features"]), tuple(data["mean"]), tuple(data["std"]))
 
 
-class LSTMEstimator(nn.Module):
-    """Table I: sequence input -> 1 LSTM layer -> linear head; output 1e4 hat z."""
+_C = TypeVar("_C", bound=_NetworkConfig)
 
+
+class _LSTMNetwork(nn.Module, Generic[_C]):
+    """Table I: sequence input -> 1 LSTM layer -> linear head of ``OUTPUTS`` outputs (the scaled
+    response, 1e4 hat z per output). The feature z-scores live inside as buffers."""
+
+    OUTPUTS: ClassVar[int] = 1
     feature_mean: torch.Tensor  # buffers (register_buffer below)
     feature_std: torch.Tensor
 
-    def __init__(self, config: EstimatorConfig, normalisation: Normalisation) -> None:
+    def __init__(self, config: _C, normalisation: Normalisation) -> None:
         super().__init__()
         self.config = config
         self.normalisation = normalisation.select(config.features)
         n = len(config.features)
         self.lstm = nn.LSTM(n, config.hidden_size, num_layers=1, batch_first=True)
-        self.head = nn.Linear(config.hidden_size, 1)
+        self.head = nn.Linear(config.hidden_size, self.OUTPUTS)
         self.register_buffer("feature_mean", torch.tensor(self.normalisation.mean))
         self.register_buffer("feature_std", torch.tensor(self.normalisation.std))
 
     def forward(
         self, features: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor] | None = None
     ) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
-        """Raw features (batch, time, n_features) -> scaled response (batch, time), final (h, c)."""
+        """Raw features (batch, time, n_features) -> scaled response (batch, time, OUTPUTS),
+        final (h, c)."""
         x = (features - self.feature_mean) / self.feature_std
         h, state = self.lstm(x, state)
-        return self.head(h).squeeze(-1), state
+        return self.head(h), state
 
     @torch.no_grad()
     def predict(self, features: np.ndarray) -> np.ndarray:
-        """hat z (N m) for raw features (..., time, n_features) from a zero initial state."""
+        """hat z (N m) for raw features (..., time, n_features) from a zero initial state, in the
+        shape of ``forward``'s response less the batch axis where ``features`` has none."""
         p = next(self.parameters())
         x = torch.as_tensor(np.asarray(features), dtype=p.dtype, device=p.device)
         squeeze = x.ndim == 2
@@ -139,11 +156,31 @@ class LSTMEstimator(nn.Module):
         return z[0] if squeeze else z
 
 
+class LSTMEstimator(_LSTMNetwork[EstimatorConfig]):
+    """Table I: sequence input -> 1 LSTM layer -> linear head; output 1e4 hat z."""
+
+    def forward(
+        self, features: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor] | None = None
+    ) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
+        """Raw features (batch, time, n_features) -> scaled response (batch, time), final (h, c)."""
+        y, state = super().forward(features, state)
+        return y.squeeze(-1), state
+
+
 # ---------------------------------------------------------------------------------------------
 # Streaming inference
 
 
-def _numpy_weights(model: LSTMEstimator) -> dict[str, np.ndarray]:
+_LSTM_WEIGHTS = ("weight_ih", "weight_hh", "bias_ih", "bias_hh")
+
+
+def _lstm_weights(model: nn.Module) -> dict[str, torch.Tensor]:
+    """The single LSTM layer's weight_ih, weight_hh, bias_ih, bias_hh (typed access)."""
+    lstm = cast(nn.LSTM, model.lstm)
+    return {k: cast(torch.Tensor, getattr(lstm, f"{k}_l0")) for k in _LSTM_WEIGHTS}
+
+
+def _numpy_weights(model: nn.Module) -> dict[str, np.ndarray]:
     sd = {k: v.detach().cpu().double().numpy() for k, v in model.state_dict().items()}
     return sd
 
@@ -251,16 +288,17 @@ class StreamingEstimator:
         )
 
 
-class TorchStreamingEstimator:
-    """The reference step with ``torch.nn.LSTMCell`` (same weights; for the benchmark and tests)."""
+class _TorchCellStep:
+    """The reference step with ``torch.nn.LSTMCell`` in float64 (same weights; for the benchmark
+    and tests)."""
 
-    def __init__(self, model: LSTMEstimator) -> None:
+    def __init__(self, model: _LSTMNetwork[Any]) -> None:
         self.config = model.config
         n, hidden = len(model.config.features), model.config.hidden_size
         self.cell = nn.LSTMCell(n, hidden).double()
-        self.head = nn.Linear(hidden, 1).double()
+        self.head = nn.Linear(hidden, model.OUTPUTS).double()
         with torch.no_grad():
-            for name in ("weight_ih", "weight_hh", "bias_ih", "bias_hh"):
+            for name in _LSTM_WEIGHTS:
                 getattr(self.cell, name).copy_(getattr(model.lstm, f"{name}_l0"))
             self.head.load_state_dict(model.head.state_dict())
         self.mean = model.feature_mean.detach().double().cpu()
@@ -268,8 +306,11 @@ class TorchStreamingEstimator:
         self.reset()
 
     def reset(self) -> None:
-        hidden = self.config.hidden_size
-        self.state = (torch.zeros(1, hidden, dtype=torch.float64),) * 2
+        self.state = (torch.zeros(1, self.config.hidden_size, dtype=torch.float64),) * 2
+
+
+class TorchStreamingEstimator(_TorchCellStep):
+    """The planar reference step (``_TorchCellStep``)."""
 
     @torch.no_grad()
     def step(
@@ -286,178 +327,16 @@ class TorchStreamingEstimator:
 
 
 # ---------------------------------------------------------------------------------------------
-# Checkpoints
-
-
-@dataclass(frozen=True)
-class Checkpoint:
-    """A trained estimator with everything needed to use it without its data."""
-
-    model: LSTMEstimator
-    band: str
-    train_config: dict[str, Any]
-    metrics: dict[str, Any]
-    params_digest: str | None
-
-    @property
-    def config(self) -> EstimatorConfig:
-        return self.model.config
-
-    @property
-    def normalisation(self) -> Normalisation:
-        return self.model.normalisation
-
-
-# The payload's fields besides the weights, all covered by the content digest.
-_FIELDS = ("format", "config", "normalisation", "band", "train_config", "metrics", "params_digest")
-_REMEDY = "retrain it (`srm train`)"
-_DTYPES = (torch.float16, torch.float32, torch.float64)
-
-
-def checkpoint_digest(payload: dict[str, Any]) -> str:
-    """sha256 over the payload: the canonical JSON of every field but the weights, then each
-    tensor's name, dtype, shape and bytes in name order."""
-    state = payload["state_dict"]
-    head = {k: payload[k] for k in _FIELDS}
-    head["tensors"] = {k: [str(v.dtype), list(v.shape)] for k, v in sorted(state.items())}
-    h = hashlib.sha256(canonical_json(head).encode())
-    for name in sorted(state):
-        h.update(b"\0" + name.encode() + b"\0")
-        # The values in C order, whatever strides the file gave the tensor.
-        h.update(np.ascontiguousarray(state[name].detach().cpu().numpy()).tobytes())
-    return h.hexdigest()
-
-
-def save_checkpoint(
-    path: str | Path,
-    model: LSTMEstimator,
-    *,
-    band: str,
-    train_config: dict[str, Any],
-    metrics: dict[str, Any],
-    params_digest: str | None = None,
-) -> Path:
-    """Write a checkpoint (tensors and plain python types only, loadable with weights_only),
-    with its ``content_sha256`` (``checkpoint_digest``) inside, verified on load."""
-    payload = {
-        "format": CHECKPOINT_FORMAT,
-        "config": model.config.to_dict(),
-        "normalisation": model.normalisation.to_dict(),
-        "state_dict": {k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
-        "band": band,
-        "train_config": train_config,
-        "metrics": metrics,
-        "params_digest": params_digest,
-    }
-    payload[DIGEST_FIELD] = checkpoint_digest(payload)
-    return atomic_write(Path(path), lambda tmp: torch.save(payload, tmp))
-
-
-def _check_payload(payload: dict[str, Any], check: FileCheck) -> None:
-    """Types of every field, so that the digest and the model can be built from them."""
-    for key in (*_FIELDS, "state_dict", DIGEST_FIELD):
-        check.get(payload, key)
-    cfg = check.mapping(payload["config"], "config", ("features", "hidden_size", "response_scale"))
-    extra = sorted(set(cfg) - {f.name for f in dataclasses.fields(EstimatorConfig)})
-    if extra:
-        raise check.error("config", extra, "only features, hidden_size, response_scale")
-    check.strings(cfg["features"], "config.features", INPUTS)
-    check.integer(cfg["hidden_size"], "config.hidden_size", lo=1)
-    check.number(cfg["response_scale"], "config.response_scale", lo=0.0, lo_open=True)
-    norm = check.mapping(payload["normalisation"], "normalisation", ("features", "mean", "std"))
-    n = len(check.strings(norm["features"], "normalisation.features", INPUTS))
-    check.numbers(norm["mean"], "normalisation.mean", length=n)
-    check.numbers(norm["std"], "normalisation.std", length=n, lo=0.0, lo_open=True)
-    state = check.mapping(payload["state_dict"], "state_dict")
-    for name, tensor in state.items():
-        if not isinstance(tensor, torch.Tensor) or tensor.dtype not in _DTYPES:
-            raise check.error(f"state_dict.{name}", tensor, "a float16/32/64 tensor")
-    check.string(payload["band"], "band")
-    check.mapping(payload["train_config"], "train_config")
-    check.mapping(payload["metrics"], "metrics")
-    if payload["params_digest"] is not None:
-        check.string(payload["params_digest"], "params_digest")
-    if not is_sha256(payload[DIGEST_FIELD]):
-        raise check.error(DIGEST_FIELD, payload[DIGEST_FIELD], "64 lower-case hex digits")
-    try:
-        canonical_json({k: payload[k] for k in _FIELDS})
-    except (TypeError, ValueError) as exc:  # not plain JSON types (a foreign writer)
-        raise check.error("train_config/metrics", str(exc), "plain JSON values") from None
-
-
-def load_checkpoint(path: str | Path, *, config: EstimatorConfig | None = None) -> Checkpoint:
-    """Load a checkpoint, refused unless every field is well formed and its content digest
-    matches; with ``config``, fail clearly if the checkpoint was built differently."""
-    path = Path(path)
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except FileNotFoundError:
-        raise FileNotFoundError(f"estimator checkpoint not found: {path}") from None
-    except Exception as exc:  # truncated zip, not a torch file, unpickling refused
-        raise ValueError(
-            f"{path}: not a readable estimator checkpoint ({exc}); {_REMEDY}"
-        ) from None
-    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
-        got = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
-        raise ValueError(
-            f"{path}: expected checkpoint format {CHECKPOINT_FORMAT!r}, got {got!r}; {_REMEDY}"
-        )
-    check = FileCheck(path, _REMEDY)
-    if DIGEST_FIELD not in payload:
-        raise ValueError(
-            f"{path}: no {DIGEST_FIELD} (its content digest): written by an older version, or "
-            f"edited; {_REMEDY}"
-        )
-    _check_payload(payload, check)
-    # The zip's CRCs are not checked by torch: this digest is what catches a changed byte.
-    actual = checkpoint_digest(payload)
-    if actual != payload[DIGEST_FIELD]:
-        raise ValueError(
-            f"{path}: content does not match its {DIGEST_FIELD} (stored "
-            f"{payload[DIGEST_FIELD][:12]}..., content {actual[:12]}...): the file was changed "
-            f"or corrupted after it was written; {_REMEDY}"
-        )
-    for name, tensor in payload["state_dict"].items():
-        if not torch.isfinite(tensor).all():
-            raise check.error(f"state_dict.{name}", "non-finite values", "finite weights")
-    try:
-        stored = EstimatorConfig.from_dict(payload["config"])
-        normalisation = Normalisation.from_dict(payload["normalisation"])
-    except ValueError as exc:
-        raise ValueError(f"{path}: {exc}; {_REMEDY}") from None
-    if config is not None and config != stored:
-        diffs = [
-            f"{f.name}: checkpoint {getattr(stored, f.name)!r} vs requested "
-            f"{getattr(config, f.name)!r}"
-            for f in dataclasses.fields(EstimatorConfig)
-            if getattr(stored, f.name) != getattr(config, f.name)
-        ]
-        raise ValueError(f"{path}: checkpoint incompatible with the requested config: {diffs}")
-    try:
-        model = LSTMEstimator(stored, normalisation)
-        model.load_state_dict(payload["state_dict"])
-    except (RuntimeError, ValueError) as exc:
-        raise ValueError(f"{path}: weights do not fit config {stored}: {exc}") from None
-    model.eval()
-    return Checkpoint(
-        model=model,
-        band=payload["band"],
-        train_config=dict(payload["train_config"]),
-        metrics=dict(payload["metrics"]),
-        params_digest=payload["params_digest"],
-    )
-
-
-# ---------------------------------------------------------------------------------------------
 # The 2-DoF estimator: (x1_a, x1_b, x2_a, x2_b[, tau_a, tau_b][, f_ref]) -> (hat z_a, hat z_b)
 
 CHECKPOINT_FORMAT_2D = "srm-lstm-estimator-2d/1"
 INPUTS_2D = (*FEATURES_2D, "f_ref")
 _STEP_SLOTS_2D = INPUTS_2D  # the argument order of StreamingEstimator2D.step, flattened
+_Pair = np.ndarray | tuple[float, float]  # a step's 2-vector argument: (axis a, axis b)
 
 
 @dataclass(frozen=True)
-class EstimatorConfig2D:
+class EstimatorConfig2D(_NetworkConfig):
     """Table I's network about two axes: one LSTM layer, a linear head with two outputs, the
     response scaled by 1e4 (output = 1e4 (z_a, z_b) / N m).
 
@@ -469,39 +348,7 @@ class EstimatorConfig2D:
     features: tuple[str, ...] = ("x1_a", "x1_b", "x2_a", "x2_b")
     hidden_size: int = 10  # Table I's 5 per axis
     response_scale: float = 1.0e4  # Table I
-
-    def __post_init__(self) -> None:
-        feats = tuple(self.features)
-        object.__setattr__(self, "features", feats)
-        if not feats or len(set(feats)) != len(feats) or any(f not in INPUTS_2D for f in feats):
-            raise ValueError(
-                f"EstimatorConfig2D.features must be distinct names from {INPUTS_2D}, got {feats!r}"
-            )
-        if not (isinstance(self.hidden_size, int) and 1 <= self.hidden_size <= 256):
-            raise ValueError(
-                "EstimatorConfig2D.hidden_size must be an integer in [1, 256], "
-                f"got {self.hidden_size!r}"
-            )
-        if not (math.isfinite(self.response_scale) and self.response_scale > 0):
-            raise ValueError(
-                f"EstimatorConfig2D.response_scale must be > 0, got {self.response_scale!r}"
-            )
-
-    def to_dict(self) -> dict[str, Any]:
-        return {**dataclasses.asdict(self), "features": list(self.features)}
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> EstimatorConfig2D:
-        return cls(**{**data, "features": tuple(data["features"])})
-
-
-_LSTM_WEIGHTS = ("weight_ih", "weight_hh", "bias_ih", "bias_hh")
-
-
-def _lstm_weights(model: nn.Module) -> dict[str, torch.Tensor]:
-    """The single LSTM layer's weight_ih, weight_hh, bias_ih, bias_hh (typed access)."""
-    lstm = cast(nn.LSTM, model.lstm)
-    return {k: cast(torch.Tensor, getattr(lstm, f"{k}_l0")) for k in _LSTM_WEIGHTS}
+    INPUTS: ClassVar[tuple[str, ...]] = INPUTS_2D
 
 
 def _on_axis(feature: str, axis: str) -> str:
@@ -509,41 +356,12 @@ def _on_axis(feature: str, axis: str) -> str:
     return feature if feature == "f_ref" else f"{feature}_{axis}"
 
 
-class LSTMEstimator2D(nn.Module):
+class LSTMEstimator2D(_LSTMNetwork[EstimatorConfig2D]):
     """Table I about two axes: sequence input -> 1 LSTM layer -> linear head; output
-    1e4 (hat z_a, hat z_b). The feature z-scores live inside as buffers, as in ``LSTMEstimator``."""
+    1e4 (hat z_a, hat z_b), (batch, time, 2). The feature z-scores live inside as buffers, as in
+    ``LSTMEstimator``."""
 
-    feature_mean: torch.Tensor
-    feature_std: torch.Tensor
-
-    def __init__(self, config: EstimatorConfig2D, normalisation: Normalisation) -> None:
-        super().__init__()
-        self.config = config
-        self.normalisation = normalisation.select(config.features)
-        n = len(config.features)
-        self.lstm = nn.LSTM(n, config.hidden_size, num_layers=1, batch_first=True)
-        self.head = nn.Linear(config.hidden_size, 2)
-        self.register_buffer("feature_mean", torch.tensor(self.normalisation.mean))
-        self.register_buffer("feature_std", torch.tensor(self.normalisation.std))
-
-    def forward(
-        self, features: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor] | None = None
-    ) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
-        """Raw features (batch, time, n_features) -> scaled response (batch, time, 2), (h, c)."""
-        x = (features - self.feature_mean) / self.feature_std
-        h, state = self.lstm(x, state)
-        return self.head(h), state
-
-    @torch.no_grad()
-    def predict(self, features: np.ndarray) -> np.ndarray:
-        """(hat z_a, hat z_b) (N m), (..., time, 2), for raw features (..., time, n_features)
-        from a zero initial state."""
-        p = next(self.parameters())
-        x = torch.as_tensor(np.asarray(features), dtype=p.dtype, device=p.device)
-        squeeze = x.ndim == 2
-        y, _ = self(x[None] if squeeze else x)
-        z = (y / self.config.response_scale).cpu().numpy().astype(np.float64)
-        return z[0] if squeeze else z
+    OUTPUTS: ClassVar[int] = 2
 
     @classmethod
     def from_planar(cls, a: LSTMEstimator, b: LSTMEstimator) -> LSTMEstimator2D:
@@ -605,7 +423,7 @@ class StreamingEstimator2D:
     the weights as in ``StreamingEstimator``."""
 
     def __init__(self, model: LSTMEstimator2D) -> None:
-        w = {k: v.detach().cpu().double().numpy() for k, v in model.state_dict().items()}
+        w = _numpy_weights(model)
         self.config = model.config
         self.features = model.config.features
         # The z-scores the network computes with: its buffers (in its dtype), not the exact floats.
@@ -635,11 +453,7 @@ class StreamingEstimator2D:
         self._c[:] = 0.0
 
     def step(
-        self,
-        x1: np.ndarray | tuple[float, float],
-        x2: np.ndarray | tuple[float, float],
-        tau: np.ndarray | tuple[float, float] | None = None,
-        f_ref: float | None = None,
+        self, x1: _Pair, x2: _Pair, tau: _Pair | None = None, f_ref: float | None = None
     ) -> np.ndarray:
         """Advance one sample: x1 (rad), x2 (rad/s), tau (N m), each (2,), and f_ref (Hz), each
         when read -> (hat z_a, hat z_b) (N m), (2,)."""
@@ -688,32 +502,12 @@ class StreamingEstimator2D:
         return np.array(out).reshape(-1, 2)
 
 
-class TorchStreamingEstimator2D:
-    """The reference step with ``torch.nn.LSTMCell`` in float64 (same weights; for the tests)."""
-
-    def __init__(self, model: LSTMEstimator2D) -> None:
-        self.config = model.config
-        n, hidden = len(model.config.features), model.config.hidden_size
-        self.cell = nn.LSTMCell(n, hidden).double()
-        self.head = nn.Linear(hidden, 2).double()
-        with torch.no_grad():
-            for name in ("weight_ih", "weight_hh", "bias_ih", "bias_hh"):
-                getattr(self.cell, name).copy_(getattr(model.lstm, f"{name}_l0"))
-            self.head.load_state_dict(model.head.state_dict())
-        self.mean = model.feature_mean.detach().double().cpu()
-        self.std = model.feature_std.detach().double().cpu()
-        self.reset()
-
-    def reset(self) -> None:
-        self.state = (torch.zeros(1, self.config.hidden_size, dtype=torch.float64),) * 2
+class TorchStreamingEstimator2D(_TorchCellStep):
+    """The 2-D reference step (``_TorchCellStep``; for the tests)."""
 
     @torch.no_grad()
     def step(
-        self,
-        x1: np.ndarray | tuple[float, float],
-        x2: np.ndarray | tuple[float, float],
-        tau: np.ndarray | tuple[float, float] | None = None,
-        f_ref: float | None = None,
+        self, x1: _Pair, x2: _Pair, tau: _Pair | None = None, f_ref: float | None = None
     ) -> np.ndarray:
         given: dict[str, float | None] = {"f_ref": f_ref}
         for q, pair in (("x1", x1), ("x2", x2), ("tau", tau)):
@@ -727,22 +521,97 @@ class TorchStreamingEstimator2D:
         return self.head(self.state[0])[0].numpy() / self.config.response_scale
 
 
-# --- checkpoints: the planar format's fields and digest, with the 2-D config -------------------
+# ---------------------------------------------------------------------------------------------
+# Checkpoints: one layout, one writer and one reader for both estimators, told apart by format
 
 
-def save_checkpoint_2d(
+_N = TypeVar("_N", bound=_LSTMNetwork[Any])
+
+
+@dataclass(frozen=True)
+class _Trained(Generic[_N]):
+    """A trained estimator with everything needed to use it without its data."""
+
+    model: _N
+    band: str
+    train_config: dict[str, Any]
+    metrics: dict[str, Any]
+    params_digest: str | None
+
+    @property
+    def normalisation(self) -> Normalisation:
+        return self.model.normalisation
+
+
+@dataclass(frozen=True)
+class Checkpoint(_Trained[LSTMEstimator]):
+    """A trained planar estimator with everything needed to use it without its data."""
+
+    @property
+    def config(self) -> EstimatorConfig:
+        return self.model.config
+
+
+@dataclass(frozen=True)
+class Checkpoint2D(_Trained[LSTMEstimator2D]):
+    """A trained 2-D estimator with everything needed to use it without its data."""
+
+    @property
+    def config(self) -> EstimatorConfig2D:
+        return self.model.config
+
+
+_K = TypeVar("_K", bound=_Trained[Any])
+
+
+@dataclass(frozen=True)
+class _Format(Generic[_K]):
+    """A checkpoint format: its name, and the classes a file of it is read back into."""
+
+    name: str
+    config: type[_NetworkConfig]
+    model: type[_LSTMNetwork[Any]]
+    checkpoint: type[_K]
+
+
+_PLANAR = _Format(CHECKPOINT_FORMAT, EstimatorConfig, LSTMEstimator, Checkpoint)
+_TWO_AXES = _Format(CHECKPOINT_FORMAT_2D, EstimatorConfig2D, LSTMEstimator2D, Checkpoint2D)
+# The payload's fields besides the weights, all covered by the content digest.
+_FIELDS = ("format", "config", "normalisation", "band", "train_config", "metrics", "params_digest")
+_REMEDY = "retrain it (`srm train`)"
+_DTYPES = (torch.float16, torch.float32, torch.float64)
+
+
+def checkpoint_digest(payload: dict[str, Any]) -> str:
+    """sha256 over the payload: the canonical JSON of every field but the weights, then each
+    tensor's name, dtype, shape and bytes in name order."""
+    state = payload["state_dict"]
+    head = {k: payload[k] for k in _FIELDS}
+    head["tensors"] = {k: [str(v.dtype), list(v.shape)] for k, v in sorted(state.items())}
+    h = hashlib.sha256(canonical_json(head).encode())
+    for name in sorted(state):
+        h.update(b"\0" + name.encode() + b"\0")
+        # The values in C order, whatever strides the file gave the tensor.
+        h.update(np.ascontiguousarray(state[name].detach().cpu().numpy()).tobytes())
+    return h.hexdigest()
+
+
+def save_checkpoint(
     path: str | Path,
-    model: LSTMEstimator2D,
+    model: LSTMEstimator | LSTMEstimator2D,
     *,
     band: str,
     train_config: dict[str, Any],
     metrics: dict[str, Any],
     params_digest: str | None = None,
 ) -> Path:
-    """``save_checkpoint`` for a 2-D estimator (format ``CHECKPOINT_FORMAT_2D``, the same fields,
-    its ``content_sha256`` by ``checkpoint_digest``)."""
+    """Write a checkpoint (tensors and plain python types only, loadable with weights_only),
+    with its ``content_sha256`` (``checkpoint_digest``) inside, verified on load: a planar
+    estimator's in ``CHECKPOINT_FORMAT`` (``load_checkpoint``), a 2-D one's, with the same
+    fields, in ``CHECKPOINT_FORMAT_2D`` (``load_checkpoint_2d``)."""
+    fmt = _TWO_AXES if isinstance(model, LSTMEstimator2D) else _PLANAR
     payload = {
-        "format": CHECKPOINT_FORMAT_2D,
+        "format": fmt.name,
         "config": model.config.to_dict(),
         "normalisation": model.normalisation.to_dict(),
         "state_dict": {k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
@@ -755,59 +624,22 @@ def save_checkpoint_2d(
     return atomic_write(Path(path), lambda tmp: torch.save(payload, tmp))
 
 
-@dataclass(frozen=True)
-class Checkpoint2D:
-    """A trained 2-D estimator with everything needed to use it without its data."""
-
-    model: LSTMEstimator2D
-    band: str
-    train_config: dict[str, Any]
-    metrics: dict[str, Any]
-    params_digest: str | None
-
-    @property
-    def config(self) -> EstimatorConfig2D:
-        return self.model.config
-
-    @property
-    def normalisation(self) -> Normalisation:
-        return self.model.normalisation
+save_checkpoint_2d = save_checkpoint  # the one writer: the estimator's class picks the format
 
 
-def load_checkpoint_2d(
-    path: str | Path, *, config: EstimatorConfig2D | None = None
-) -> Checkpoint2D:
-    """Load a ``save_checkpoint_2d`` file with ``load_checkpoint``'s checks (every field well
-    formed, the content digest matching, finite weights that fit the config); with ``config``,
-    fail clearly if the checkpoint was built differently."""
-    path = Path(path)
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except FileNotFoundError:
-        raise FileNotFoundError(f"estimator checkpoint not found: {path}") from None
-    except Exception as exc:
-        raise ValueError(
-            f"{path}: not a readable estimator checkpoint ({exc}); {_REMEDY}"
-        ) from None
-    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT_2D:
-        got = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
-        raise ValueError(
-            f"{path}: expected checkpoint format {CHECKPOINT_FORMAT_2D!r}, got {got!r}; {_REMEDY}"
-        )
-    check = FileCheck(path, _REMEDY)
-    if DIGEST_FIELD not in payload:
-        raise ValueError(f"{path}: no {DIGEST_FIELD} (its content digest); {_REMEDY}")
-    for key in (*_FIELDS, "state_dict"):
+def _check_payload(payload: dict[str, Any], check: FileCheck, fmt: _Format[Any]) -> None:
+    """Types of every field, so that the digest and the model can be built from them."""
+    for key in (*_FIELDS, "state_dict", DIGEST_FIELD):
         check.get(payload, key)
     cfg = check.mapping(payload["config"], "config", ("features", "hidden_size", "response_scale"))
-    extra = sorted(set(cfg) - {f.name for f in dataclasses.fields(EstimatorConfig2D)})
+    extra = sorted(set(cfg) - {f.name for f in dataclasses.fields(fmt.config)})
     if extra:
         raise check.error("config", extra, "only features, hidden_size, response_scale")
-    check.strings(cfg["features"], "config.features", INPUTS_2D)
+    check.strings(cfg["features"], "config.features", fmt.config.INPUTS)
     check.integer(cfg["hidden_size"], "config.hidden_size", lo=1)
     check.number(cfg["response_scale"], "config.response_scale", lo=0.0, lo_open=True)
     norm = check.mapping(payload["normalisation"], "normalisation", ("features", "mean", "std"))
-    n = len(check.strings(norm["features"], "normalisation.features", INPUTS_2D))
+    n = len(check.strings(norm["features"], "normalisation.features", fmt.config.INPUTS))
     check.numbers(norm["mean"], "normalisation.mean", length=n)
     check.numbers(norm["std"], "normalisation.std", length=n, lo=0.0, lo_open=True)
     state = check.mapping(payload["state_dict"], "state_dict")
@@ -822,20 +654,60 @@ def load_checkpoint_2d(
     if not is_sha256(payload[DIGEST_FIELD]):
         raise check.error(DIGEST_FIELD, payload[DIGEST_FIELD], "64 lower-case hex digits")
     try:
-        actual = checkpoint_digest(payload)
+        canonical_json({k: payload[k] for k in _FIELDS})
     except (TypeError, ValueError) as exc:  # not plain JSON types (a foreign writer)
         raise check.error("train_config/metrics", str(exc), "plain JSON values") from None
+
+
+def load_checkpoint(path: str | Path, *, config: EstimatorConfig | None = None) -> Checkpoint:
+    """Load a planar estimator's checkpoint, refused unless every field is well formed and its
+    content digest matches; with ``config``, fail clearly if the checkpoint was built
+    differently."""
+    return _load(path, _PLANAR, config)
+
+
+def load_checkpoint_2d(
+    path: str | Path, *, config: EstimatorConfig2D | None = None
+) -> Checkpoint2D:
+    """``load_checkpoint`` for a 2-D estimator's file (``CHECKPOINT_FORMAT_2D``), the same
+    checks."""
+    return _load(path, _TWO_AXES, config)
+
+
+def _load(path: str | Path, fmt: _Format[_K], config: _NetworkConfig | None) -> _K:
+    """Read a checkpoint of format ``fmt`` with every check of ``load_checkpoint``."""
+    path = Path(path)
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except FileNotFoundError:
+        raise FileNotFoundError(f"estimator checkpoint not found: {path}") from None
+    except Exception as exc:  # truncated zip, not a torch file, unpickling refused
+        raise ValueError(
+            f"{path}: not a readable estimator checkpoint ({exc}); {_REMEDY}"
+        ) from None
+    if not isinstance(payload, dict) or payload.get("format") != fmt.name:
+        got = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
+        raise ValueError(f"{path}: expected checkpoint format {fmt.name!r}, got {got!r}; {_REMEDY}")
+    check = FileCheck(path, _REMEDY)
+    if DIGEST_FIELD not in payload:
+        raise ValueError(
+            f"{path}: no {DIGEST_FIELD} (its content digest): written by an older version, or "
+            f"edited; {_REMEDY}"
+        )
+    _check_payload(payload, check, fmt)
+    # The zip's CRCs are not checked by torch: this digest is what catches a changed byte.
+    actual = checkpoint_digest(payload)
     if actual != payload[DIGEST_FIELD]:
         raise ValueError(
             f"{path}: content does not match its {DIGEST_FIELD} (stored "
             f"{payload[DIGEST_FIELD][:12]}..., content {actual[:12]}...): the file was changed "
             f"or corrupted after it was written; {_REMEDY}"
         )
-    for name, tensor in state.items():
+    for name, tensor in payload["state_dict"].items():
         if not torch.isfinite(tensor).all():
             raise check.error(f"state_dict.{name}", "non-finite values", "finite weights")
     try:
-        stored = EstimatorConfig2D.from_dict(payload["config"])
+        stored = fmt.config.from_dict(payload["config"])
         normalisation = Normalisation.from_dict(payload["normalisation"])
     except ValueError as exc:
         raise ValueError(f"{path}: {exc}; {_REMEDY}") from None
@@ -843,17 +715,17 @@ def load_checkpoint_2d(
         diffs = [
             f"{f.name}: checkpoint {getattr(stored, f.name)!r} vs requested "
             f"{getattr(config, f.name)!r}"
-            for f in dataclasses.fields(EstimatorConfig2D)
+            for f in dataclasses.fields(fmt.config)
             if getattr(stored, f.name) != getattr(config, f.name)
         ]
         raise ValueError(f"{path}: checkpoint incompatible with the requested config: {diffs}")
     try:
-        model = LSTMEstimator2D(stored, normalisation)
+        model = fmt.model(stored, normalisation)
         model.load_state_dict(payload["state_dict"])
     except (RuntimeError, ValueError) as exc:
         raise ValueError(f"{path}: weights do not fit config {stored}: {exc}") from None
     model.eval()
-    return Checkpoint2D(
+    return fmt.checkpoint(
         model=model,
         band=payload["band"],
         train_config=dict(payload["train_config"]),

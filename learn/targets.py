@@ -90,16 +90,29 @@ def reconstruct_hysteresis(
     and the printed form leaves hat K times the ringing in z*, ten times the hysteresis moment on
     the default twin.
     """
-    if form not in EQ5_FORMS:
-        raise ValueError(f"form must be one of {EQ5_FORMS}, got {form!r}")
-    x1, x2, tau = (np.asarray(a, dtype=float) for a in (x1, x2, tau))
-    if not x1.shape == x2.shape == tau.shape:
-        raise ValueError(f"x1, x2, tau must share a shape, got {x1.shape}, {x2.shape}, {tau.shape}")
+    x1, x2, tau = _eq5_inputs(x1, x2, tau, form)
     acc = filtered_derivative(x2, rate=rate, window=window)
     rest = tau - plant.C(x1, x2) * x2 - plant.D * x2 - plant.R(x1)
     if form == "filtered":
         rest = window_mean(rest, window=window)
     return rest - plant.M(x1) * acc
+
+
+def _eq5_inputs(
+    x1: np.ndarray, x2: np.ndarray, tau: np.ndarray, form: str, *, axes: int = 0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Eq. 5's signals as float arrays, refused unless ``form`` is one of ``EQ5_FORMS`` and they
+    share a shape: (..., samples), or (..., samples, axes) where ``axes`` is given."""
+    if form not in EQ5_FORMS:
+        raise ValueError(f"form must be one of {EQ5_FORMS}, got {form!r}")
+    x1, x2, tau = (np.asarray(a, dtype=float) for a in (x1, x2, tau))
+    same = x1.shape == x2.shape == tau.shape
+    if not same or (axes and (x1.shape[-1:] != (axes,) or x1.ndim < 2)):
+        shape = f" (..., samples, {axes})" if axes else ""
+        raise ValueError(
+            f"x1, x2, tau must share a shape{shape}, got {x1.shape}, {x2.shape}, {tau.shape}"
+        )
+    return x1, x2, tau
 
 
 class Plant2D(Protocol):
@@ -142,14 +155,7 @@ def reconstruct_hysteresis_2d(
     ``window_mean`` (see there). With a diagonal model each axis' z* is the planar eq. 5 of that
     axis' model, bit for bit (tests/learn/test_dataset2d.py); hat C x2 enters where the plant has C.
     """
-    if form not in EQ5_FORMS:
-        raise ValueError(f"form must be one of {EQ5_FORMS}, got {form!r}")
-    x1, x2, tau = (np.asarray(a, dtype=float) for a in (x1, x2, tau))
-    if not x1.shape == x2.shape == tau.shape or x1.shape[-1:] != (2,) or x1.ndim < 2:
-        raise ValueError(
-            "x1, x2, tau must share a shape (..., samples, 2), got "
-            f"{x1.shape}, {x2.shape}, {tau.shape}"
-        )
+    x1, x2, tau = _eq5_inputs(x1, x2, tau, form, axes=2)
     acc = _along_time(filtered_derivative, x2, rate=rate, window=window)
     rest = tau
     centrifugal = getattr(plant, "C", None)

@@ -101,30 +101,12 @@ def train_estimator(
     Seeded and deterministic: the same inputs and ``train.seed`` give the same weights on a device.
     torch's thread count and determinism flag are restored on return.
     """
-    features = np.asarray(features, dtype=np.float32)
-    target = np.asarray(target, dtype=np.float32)
-    if features.ndim != 3 or features.shape[2] != len(config.features):
-        raise ValueError(
-            f"features must be (runs, samples, {len(config.features)}), got {features.shape}"
-        )
-    if target.shape != features.shape[:2]:
-        raise ValueError(f"target must be {features.shape[:2]}, got {target.shape}")
-    n_samples = features.shape[1]
-    weight = np.ones(target.shape, np.float32) if weight is None else np.asarray(weight, np.float32)
-    if weight.shape != target.shape:
-        raise ValueError(f"weight must be {target.shape}, got {weight.shape}")
-    if n_samples < train.window:
-        raise ValueError(f"runs have {n_samples} samples, fewer than window={train.window}")
-
-    bar_args = {"desc": desc, "position": position, "enabled": progress}
     return _fit(
-        features,
-        target,
-        weight,
+        *_checked(features, target, weight, config, train, outputs=()),
         lambda: LSTMEstimator(config, normalisation),
         config.response_scale,
         train,
-        bar_args,
+        {"desc": desc, "position": position, "enabled": progress},
     )
 
 
@@ -143,31 +125,47 @@ def train_estimator_2d(
     """``train_estimator`` for the 2-DoF network: (hat z_a, hat z_b) fitted to ``target``
     (runs, samples, 2) (N m) by the same loop and settings; the loss is the mean over both axes of
     the squared error in 1e4 z. ``weight`` (runs, samples) or (runs, samples, 2)."""
+    return _fit(
+        *_checked(features, target, weight, config, train, outputs=(2,)),
+        lambda: LSTMEstimator2D(config, normalisation),
+        config.response_scale,
+        train,
+        {"desc": desc, "position": position, "enabled": progress},
+    )
+
+
+def _checked(
+    features: np.ndarray,
+    target: np.ndarray,
+    weight: np.ndarray | None,
+    config: EstimatorConfig | EstimatorConfig2D,
+    train: TrainConfig,
+    *,
+    outputs: tuple[int, ...],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Both trainers' inputs as float32, checked: features (runs, samples, n_features),
+    target (runs, samples, *outputs), weight of the target's shape (default ones; with outputs,
+    (runs, samples) too, the same for every output), runs no shorter than a window."""
     features = np.asarray(features, dtype=np.float32)
     target = np.asarray(target, dtype=np.float32)
     if features.ndim != 3 or features.shape[2] != len(config.features):
         raise ValueError(
             f"features must be (runs, samples, {len(config.features)}), got {features.shape}"
         )
-    if target.shape != (*features.shape[:2], 2):
-        raise ValueError(f"target must be {(*features.shape[:2], 2)}, got {target.shape}")
-    weight = np.ones(target.shape, np.float32) if weight is None else np.asarray(weight, np.float32)
-    if weight.shape == target.shape[:2]:
-        weight = np.repeat(weight[..., None], 2, axis=-1)
-    if weight.shape != target.shape:
-        raise ValueError(f"weight must be {target.shape[:2]} or {target.shape}, got {weight.shape}")
+    shape = (*features.shape[:2], *outputs)
+    if target.shape != shape:
+        raise ValueError(f"target must be {shape}, got {target.shape}")
+    weight = np.ones(shape, np.float32) if weight is None else np.asarray(weight, np.float32)
+    allowed = f"{shape}"
+    if outputs:
+        allowed = f"{shape[:2]} or {shape}"
+        if weight.shape == shape[:2]:
+            weight = np.repeat(weight[..., None], outputs[0], axis=-1)
+    if weight.shape != shape:
+        raise ValueError(f"weight must be {allowed}, got {weight.shape}")
     if features.shape[1] < train.window:
         raise ValueError(f"runs have {features.shape[1]} samples, fewer than window={train.window}")
-    bar_args = {"desc": desc, "position": position, "enabled": progress}
-    return _fit(
-        features,
-        target,
-        weight,
-        lambda: LSTMEstimator2D(config, normalisation),
-        config.response_scale,
-        train,
-        bar_args,
-    )
+    return features, target, weight
 
 
 def _fit(

@@ -362,15 +362,22 @@ def test_a_changed_digit_in_the_dataset_json_is_refused(tmp_path):
     assert refused >= 0.95 * len(digits)
 
 
-def test_a_flipped_bit_in_the_dataset_npz_is_refused(tmp_path):
-    npz, _ = save_dataset(_dataset(), tmp_path / "d")
+def assert_flipped_bits_are_refused(npz, load, n: int) -> None:
+    """A bit flipped at each of ``n`` random positions of ``npz`` in turn: ``load()`` refuses
+    every one by the npz's hash; the file is restored after."""
     data = npz.read_bytes()
-    for pos in np.random.default_rng(0).choice(len(data), 200, replace=False):
+    for pos in np.random.default_rng(0).choice(len(data), n, replace=False):
         damaged = bytearray(data)
         damaged[pos] ^= 1 << (pos % 8)
         npz.write_bytes(damaged)
         with pytest.raises(ValueError, match="contents do not match"):
-            load_dataset(tmp_path / "d")
+            load()
+    npz.write_bytes(data)
+
+
+def test_a_flipped_bit_in_the_dataset_npz_is_refused(tmp_path):
+    npz, _ = save_dataset(_dataset(), tmp_path / "d")
+    assert_flipped_bits_are_refused(npz, lambda: load_dataset(tmp_path / "d"), 200)
 
 
 def test_an_edited_dataset_json_is_refused(tmp_path):

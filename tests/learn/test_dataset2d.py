@@ -32,6 +32,8 @@ from srm.sysid.plant import PlantModel
 from srm.sysid.plant2d import PlantModel2D, RodInertia2D
 from srm.sysid.static_map import RestorativeMap
 
+from tests.learn.test_dataset import _reseal, assert_flipped_bits_are_refused
+
 RATE = 25.0  # Hz
 
 
@@ -314,14 +316,7 @@ def test_damaged_or_foreign_files_are_refused(tmp_path):
         load_dataset_2d(tmp_path / "d", band="high_omega")
     with pytest.raises(ValueError, match="regenerate"):
         load_dataset_2d(tmp_path / "d", params_digest="ffff")
-    data = npz.read_bytes()
-    for pos in np.random.default_rng(0).choice(len(data), 20, replace=False):
-        damaged = bytearray(data)
-        damaged[pos] ^= 1 << (pos % 8)
-        npz.write_bytes(damaged)
-        with pytest.raises(ValueError, match="contents do not match"):
-            load_dataset_2d(tmp_path / "d")
-    npz.write_bytes(data)
+    assert_flipped_bits_are_refused(npz, lambda: load_dataset_2d(tmp_path / "d"), 20)
     text = meta_path.read_text()
     meta_path.write_text(text.replace('"held_out": [\n    2\n  ]', '"held_out": [\n    0\n  ]'))
     assert meta_path.read_text() != text
@@ -349,12 +344,8 @@ def test_damaged_or_foreign_files_are_refused(tmp_path):
     ],
 )
 def test_fields_of_the_wrong_type_are_refused(tmp_path, field, value, message):
-    from srm.twin.atomic import atomic_write_json, seal_json
-
     _, meta_path = save_dataset_2d(_small(), tmp_path / "d")
-    meta = json.loads(meta_path.read_text())
-    meta[field] = value
-    atomic_write_json(meta_path, seal_json(meta))
+    _reseal(meta_path, lambda meta: meta.update({field: value}))
     with pytest.raises(ValueError, match=message) as err:
         load_dataset_2d(tmp_path / "d")
     assert str(meta_path) in str(err.value)
