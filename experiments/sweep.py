@@ -804,8 +804,9 @@ def build_graph(spec: Spec) -> Graph:
             }
             wanted = {b for sc in run_schemes for b in scheme_bands(sc, spec.bands)}
             data_bands = [b for b in PAPER_BANDS if b.name in wanted or "mixed" in wanted]
-            if run_schemes & set(TABLE_SCHEMES):
-                data_bands += [b for b in spec.bands if b.name not in BANDS]
+            if run_schemes & set(TABLE_SCHEMES):  # the table's bands, a paper band once
+                made = {b.name for b in data_bands}
+                data_bands += [b for b in spec.bands if b.name not in made]
             for hyper in spec.hypers:
                 datas: dict[str, str] = {}
                 for band_def in data_bands:

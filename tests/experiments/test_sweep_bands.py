@@ -63,6 +63,14 @@ def test_the_table_schemes_ask_for_their_bands_and_share_the_papers():
     assert sweep.scheme_bands("multi_band", sweep.PAPER_BANDS) == ("low_omega", "high_omega")
 
 
+def test_the_frequency_aware_scheme_alone_has_every_band_of_its_table():
+    g = sweep.build_graph(_spec(["frequency_aware"]))
+    data = [t.inputs["band"] for t in g.tasks.values() if t.kind == "data"]
+    assert data == list(FOUR.names)  # the paper's low_omega too, though no network of its own
+    trains = [t for t in g.tasks.values() if t.kind == "train"]
+    assert [t.inputs["band"] for t in trains] == ["frequency_aware"] and len(trains[0].deps) == 4
+
+
 def test_a_spec_band_that_redefines_the_papers_is_refused():
     entries = [
         {"name": "low_omega", "excitation": "step", "serves_from": 0.0},
