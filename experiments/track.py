@@ -130,8 +130,9 @@ def run_scheme(
     controller: TrackingController
     if scheme in ("mixed", "oracle", "oracle_element", "multi_band", "frequency_aware"):
         law = BaselineController(plant_model, gains, rate=reference.rate)
-        for name in bands if scheme == "multi_band" else (scheme,) if scheme in VARIANTS else ():
-            if name not in estimators and scheme in ("mixed", "multi_band", "frequency_aware"):
+        needs = {"mixed": ("mixed",), "multi_band": bands, "frequency_aware": (scheme,)}
+        for name in needs.get(scheme, ()):  # the oracles read the twin, not an estimator
+            if name not in estimators:
                 raise ValueError(
                     f"scheme {scheme!r} needs an estimator {name!r}; given {sorted(estimators)}"
                 )
