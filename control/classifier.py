@@ -58,6 +58,40 @@ high-band sine and ~0.6 s (the blend and the still confirmation) back to a held 
 table looks up). ``classification_delay(method="desa")`` measures it as the STFT is measured;
 ``mislabel_rate`` and ``suite_mislabel_rates`` compare the three classifiers on references
 labelled by construction.
+
+Two axes (``*_2d``: r (n, 2), column 0 about axis a, column 1 about axis b). ONE mode for both
+axes, from the vector reference's spectrum: the twin's hysteretic element is one vector element
+with one state (both axes' hat z come from one 2-D network fed both axes), so there is one
+reference to classify, not two; and the classification must not depend on the choice of axes.
+
+* STFT: the dominant frequency is the peak of the summed power |X_a(f)|^2 + |X_b(f)|^2 of the two
+  mean-removed windows (``magnitude``: its square root), invariant under any constant rotation
+  of the axes (|Rot X|^2 = |X|^2); with axis b constant it is argmax |X_a|^2 = argmax |X_a|, the
+  planar STFT of axis a. A window is flat only if both axes are (peak-to-peak below flat_tol
+  each), and an axis whose window is flat adds no spectrum (its mean-removed window is roundoff,
+  as a planar flat window has no frequency): so a constant axis b gives the planar dominant
+  frequencies bit for bit (hypot(|X_a|, 0) = |X_a|), and invariance is exact up to roundoff
+  except for an axis that moves by less than flat_tol (1e-9 rad) in a window.
+* Real-time: every quantity of rule (2) in its vector form, built from rotation invariants (the
+  norm, dot and cross products of the reference's first differences v_k (2,)), so a rotation of
+  the axes changes the result only by roundoff at its thresholds, and equal, operation for
+  operation, to the scalar one when axis b is constant (v_b = 0 exactly): the motion test on the
+  speed |v_k|; eq. (1) with the vector Teager energy Psi[v]_k = |v_{k-1}|^2 - v_{k-2} . v_k (the
+  axes' Psi summed), exact for any single-frequency motion (a line, an ellipse, a circle: per
+  axis Psi[v_i] = B_i^2 sin^2 Omega and Psi[a_i] = 4 sin^2(Omega/2) Psi[v_i], so the ratio is
+  the axes' common one); and a velocity reversal is a half turn of the velocity's direction:
+  either it turns by more than a quarter turn from one moving sample to the next (a negative dot
+  product: a velocity through rest, every planar reversal) or its accumulated turning angle (the
+  sum of the signed angles between successive velocities, atan2 of their cross and dot
+  products) reaches pi since the last reversal. Both are half a period apart on any ellipse or
+  circle (central symmetry: v(t + T/2) = -v(t)), as the planar reversals on a sine. Taking the
+  per-axis detector's f^ from the axis with more recent motion energy would also reduce to the
+  planar detector, but it picks an axis: it is not rotation invariant (a circle or a 45 deg line
+  has no preferred axis).
+  With components at several frequencies along orthogonal directions (a figure eight) eq. (1)
+  reads cos Omega^ = sum_i w_i cos Omega_i / sum_i w_i, w_i = B_i^2 sin^2 Omega_i (B_i = 2 A_i
+  sin(Omega_i / 2), the amplitude of v; w_i ~ (A_i Omega_i^2)^2, the squared acceleration per
+  sample): the detector weights a component by its acceleration, the STFT by its amplitude.
 """
 
 from __future__ import annotations
@@ -122,12 +156,8 @@ class STFTResult:
         return np.arange(self.dominant.size) / self.rate
 
 
-def _check(r: np.ndarray, rate: float, window: int, nfft: int, causal: bool) -> np.ndarray:
-    r = np.asarray(r, dtype=float)
-    if r.ndim != 1:
-        raise ValueError(f"reference must be 1-D (n,), got shape {r.shape}")
-    if not np.all(np.isfinite(r)):
-        raise ValueError("reference must be finite")
+def _check_stft(n: int, rate: float, window: int, nfft: int, causal: bool) -> None:
+    """ValueError unless ``rate``, ``window`` and ``nfft`` make an STFT of n samples."""
     if not (np.isfinite(rate) and rate > 0):
         raise ValueError(f"rate must be > 0 Hz, got {rate!r}")
     if isinstance(window, bool) or not isinstance(window, int | np.integer) or window < 3:
@@ -136,12 +166,98 @@ def _check(r: np.ndarray, rate: float, window: int, nfft: int, causal: bool) -> 
         raise ValueError(f"a centred window needs an odd length, got window={window}")
     if isinstance(nfft, bool) or not isinstance(nfft, int | np.integer) or nfft < window:
         raise ValueError(f"nfft must be an integer >= window = {window}, got {nfft!r}")
-    if r.size < window:
+    if n < window:
         raise ValueError(
-            f"reference of {r.size} samples is shorter than the STFT window of {window} samples "
+            f"reference of {n} samples is shorter than the STFT window of {window} samples "
             f"({window / rate:.2f} s at {rate} Hz); give at least {window} samples"
         )
+
+
+def _check(r: np.ndarray, rate: float, window: int, nfft: int, causal: bool) -> np.ndarray:
+    r = np.asarray(r, dtype=float)
+    if r.ndim != 1:
+        raise ValueError(f"reference must be 1-D (n,), got shape {r.shape}")
+    if not np.all(np.isfinite(r)):
+        raise ValueError("reference must be finite")
+    _check_stft(r.size, rate, window, nfft, causal)
     return r
+
+
+def _as_2d(r: np.ndarray, name: str = "r") -> np.ndarray:
+    """r as a finite float array (n, 2), or a ValueError naming ``name``, its shape and (n, 2)."""
+    r = np.asarray(r, dtype=float)
+    if r.ndim != 2 or r.shape[1] != 2:
+        raise ValueError(
+            f"{name} must be a 2-D reference of shape (n, 2) (column 0 about axis a, column 1 "
+            f"about axis b), got shape {r.shape}"
+        )
+    if not np.all(np.isfinite(r)):
+        raise ValueError(f"{name} must be finite")
+    return r
+
+
+def _stft(
+    signals: Sequence[np.ndarray],
+    *,
+    rate: float,
+    window: int,
+    nfft: int,
+    causal: bool,
+    f_max: float,
+    flat_tol: float,
+    chunk: int,
+) -> STFTResult:
+    """The STFT of one signal (n,) (planar), or of several (the axes of a vector reference) by
+    their summed power, |X| = sqrt(sum_i |X_i|^2); inputs checked by the caller."""
+    h = window // 2
+
+    def frames_of(r: np.ndarray) -> np.ndarray:
+        if causal:
+            padded = np.concatenate([np.full(window - 1, r[0]), r])
+        else:
+            padded = np.concatenate([np.full(h, r[0]), r, np.full(h, r[-1])])
+        return np.lib.stride_tricks.sliding_window_view(padded, window)  # (n, window), a view
+
+    frames = [frames_of(r) for r in signals]
+    freqs_all = np.fft.rfftfreq(nfft, d=1.0 / rate)
+    keep = int(np.searchsorted(freqs_all, f_max, side="right"))
+    n = signals[0].size
+    dominant = np.empty(n)
+    flat = np.empty(n, dtype=bool)
+    magnitude = np.empty((n, keep))
+    for lo in range(0, n, chunk):
+        parts = []  # per signal: |X| of its mean-removed windows, and which windows are flat
+        for fr in frames:
+            raw = fr[lo : lo + chunk]
+            x = raw - raw.mean(axis=1, keepdims=True)
+            parts.append((np.abs(np.fft.rfft(x, nfft, axis=1)), np.ptp(raw, axis=1) < flat_tol))
+        if len(parts) == 1:  # planar: the spectrum as it is
+            spec, still = parts[0]
+        else:
+            for s_i, still_i in parts:
+                # an axis whose window does not move adds no spectrum (its mean-removed window
+                # is roundoff): a constant axis leaves the other's |X| bit for bit (hypot(x, 0)
+                # = |x|)
+                s_i[still_i] = 0.0
+            spec = parts[0][0]
+            for s_i, _ in parts[1:]:
+                spec = np.hypot(spec, s_i)  # sqrt(|X_a|^2 + |X_b|^2), without overflow
+            still = np.logical_and.reduce([still_i for _, still_i in parts])
+        dom = freqs_all[np.argmax(spec, axis=1)]
+        dom[still] = 0.0
+        dominant[lo : lo + chunk] = dom
+        flat[lo : lo + chunk] = still
+        magnitude[lo : lo + chunk] = spec[:, :keep]
+    return STFTResult(
+        rate=float(rate),
+        window=int(window),
+        nfft=int(nfft),
+        causal=bool(causal),
+        dominant=dominant,
+        freqs=freqs_all[:keep].copy(),
+        magnitude=magnitude,
+        flat=flat,
+    )
 
 
 def stft_dominant_frequency(
@@ -157,37 +273,51 @@ def stft_dominant_frequency(
 ) -> STFTResult:
     """Dominant frequency (Hz) of reference r (n,) at every sample by STFT (paper IV.B, Fig. 3)."""
     r = _check(r, rate, window, nfft, causal)
-    if causal:
-        padded = np.concatenate([np.full(window - 1, r[0]), r])
-    else:
-        h = window // 2
-        padded = np.concatenate([np.full(h, r[0]), r, np.full(h, r[-1])])
-    frames = np.lib.stride_tricks.sliding_window_view(padded, window)  # (n, window), a view
-    freqs_all = np.fft.rfftfreq(nfft, d=1.0 / rate)
-    keep = int(np.searchsorted(freqs_all, f_max, side="right"))
-    n = r.size
-    dominant = np.empty(n)
-    flat = np.empty(n, dtype=bool)
-    magnitude = np.empty((n, keep))
-    for lo in range(0, n, chunk):
-        x = frames[lo : lo + chunk]
-        x = x - x.mean(axis=1, keepdims=True)
-        spec = np.abs(np.fft.rfft(x, nfft, axis=1))
-        dom = freqs_all[np.argmax(spec, axis=1)]
-        still = np.ptp(frames[lo : lo + chunk], axis=1) < flat_tol
-        dom[still] = 0.0
-        dominant[lo : lo + chunk] = dom
-        flat[lo : lo + chunk] = still
-        magnitude[lo : lo + chunk] = spec[:, :keep]
-    return STFTResult(
-        rate=float(rate),
-        window=int(window),
-        nfft=int(nfft),
-        causal=bool(causal),
-        dominant=dominant,
-        freqs=freqs_all[:keep].copy(),
-        magnitude=magnitude,
-        flat=flat,
+    return _stft(
+        [r],
+        rate=rate,
+        window=window,
+        nfft=nfft,
+        causal=causal,
+        f_max=f_max,
+        flat_tol=flat_tol,
+        chunk=chunk,
+    )
+
+
+def stft_dominant_frequency_2d(
+    r: np.ndarray,
+    *,
+    rate: float,
+    window: int = WINDOW,
+    nfft: int = NFFT,
+    causal: bool = False,
+    f_max: float = 1.0,
+    flat_tol: float = FLAT_TOL,
+    chunk: int = 512,
+) -> STFTResult:
+    """Dominant frequency (Hz) of the 2-D reference r (n, 2) at every sample: the peak of the
+    summed power |X_a|^2 + |X_b|^2 of the axes' mean-removed windows (``magnitude``: its square
+    root).
+
+    One mode for both axes (module docstring, "Two axes"): the twin's hysteretic element is one
+    vector element with one state, and the summed power is invariant under any constant rotation
+    of the axes (|Rot X|^2 = |X|^2). A window is flat only if both axes are (peak-to-peak below
+    ``flat_tol`` each); a flat axis adds no spectrum, so with axis b constant this is
+    ``stft_dominant_frequency`` of axis a bit for bit (dominant and flat; magnitude where the
+    window moves, 0 where it is flat).
+    """
+    r = _as_2d(r)
+    _check_stft(r.shape[0], rate, window, nfft, causal)
+    return _stft(
+        [r[:, 0], r[:, 1]],
+        rate=rate,
+        window=window,
+        nfft=nfft,
+        causal=causal,
+        f_max=f_max,
+        flat_tol=flat_tol,
+        chunk=chunk,
     )
 
 
@@ -212,6 +342,24 @@ def classify_modes(
     return modes_from_frequency(res.dominant, threshold=threshold)
 
 
+def classify_modes_2d(
+    r: np.ndarray,
+    *,
+    rate: float,
+    threshold: float = W_L,
+    window: int = WINDOW,
+    nfft: int = NFFT,
+    causal: bool = False,
+) -> np.ndarray:
+    """One mode per sample (n,) int8 for both axes of the 2-D reference r (n, 2): LOW_OMEGA where
+    the dominant frequency of the summed power spectrum (``stft_dominant_frequency_2d``) is below
+    w_l, else HIGH_OMEGA; with axis b constant, ``classify_modes`` of axis a."""
+    res = stft_dominant_frequency_2d(
+        r, rate=rate, window=window, nfft=nfft, causal=causal, f_max=0.0
+    )
+    return modes_from_frequency(res.dominant, threshold=threshold)
+
+
 def _number(name: str, value: float, allowed: str, ok: Callable[[float], bool]) -> float:
     """``value`` as a float, or a ValueError naming the argument, its value and the range."""
     if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
@@ -231,18 +379,28 @@ def _check_detect(r: np.ndarray, rate: float) -> tuple[np.ndarray, float]:
     return r, rate
 
 
+def _check_detect_2d(r: np.ndarray, rate: float) -> tuple[np.ndarray, float]:
+    r = _as_2d(r)
+    if r.shape[0] == 0:
+        raise ValueError("r must hold at least one sample, got shape (0, 2)")
+    return r, _number("rate", rate, "> 0 Hz", lambda x: x > 0)
+
+
 def _desa(r: np.ndarray, rate: float) -> tuple[np.ndarray, np.ndarray]:
-    """DESA frequency f_k (Hz, NaN where undefined) and first difference v_k (rad), eq. (1)."""
-    padded = np.concatenate([np.full(DESA_STENCIL - 1, r[0]), r])  # at rest before the start
-    v = np.diff(padded)  # v[j + 3] = r_j - r_{j-1}
-    a = np.diff(v)  # a[j + 2] = v_j - v_{j-1}
-    psi_v = v[2:-1] ** 2 - v[1:-2] * v[3:]  # Psi[v]_k = v_{k-1}^2 - v_{k-2} v_k
-    psi_a = a[1:-1] ** 2 - a[:-2] * a[2:]
-    ok = psi_v > DESA_PSI_FLOOR * v[2:-1] ** 2
+    """DESA frequency f_k (Hz, NaN where undefined) and first difference v_k (n, d) of r (n, d):
+    eq. (1) with the Teager energies summed over the d axes (d = 1: eq. 1 itself)."""
+    padded = np.concatenate([np.repeat(r[:1], DESA_STENCIL - 1, axis=0), r])  # at rest before
+    v = np.diff(padded, axis=0)  # v[j + 3] = r_j - r_{j-1}
+    a = np.diff(v, axis=0)  # a[j + 2] = v_j - v_{j-1}
+    # Psi[v]_k = |v_{k-1}|^2 - v_{k-2} . v_k: the axes' Psi summed, invariant under a rotation;
+    # a sum over one column (planar) or with a zero column (axis b constant) is exact
+    psi_v = np.sum(v[2:-1] ** 2 - v[1:-2] * v[3:], axis=1)
+    psi_a = np.sum(a[1:-1] ** 2 - a[:-2] * a[2:], axis=1)
+    ok = psi_v > DESA_PSI_FLOOR * np.sum(v[2:-1] ** 2, axis=1)
     ok &= psi_v > 0.0  # v_{k-1} = 0: the floor alone admits Psi[v] = 0
-    rho = np.divide(psi_a, 2.0 * psi_v, out=np.full(r.size, np.nan), where=ok)
+    rho = np.divide(psi_a, 2.0 * psi_v, out=np.full(r.shape[0], np.nan), where=ok)
     ok &= (rho > 0.0) & (rho < 2.0)  # cos(Omega) = 1 - rho must lie in (-1, 1)
-    f = np.full(r.size, np.nan)
+    f = np.full(r.shape[0], np.nan)
     f[ok] = np.arccos(1.0 - rho[ok]) * rate / (2.0 * math.pi)
     return f, v[3:]
 
@@ -255,7 +413,84 @@ def desa_frequency(r: np.ndarray, *, rate: float) -> np.ndarray:
     is undefined (a set point, a ramp, Psi[v] <= 0).
     """
     r, rate = _check_detect(r, rate)
+    return _desa(r[:, None], rate)[0]
+
+
+def desa_frequency_2d(r: np.ndarray, *, rate: float) -> np.ndarray:
+    """Instantaneous frequency (Hz) per sample of the 2-D reference r (n, 2) by DESA-1a with the
+    vector Teager energy Psi[v]_k = |v_{k-1}|^2 - v_{k-2} . v_k (module docstring, "Two axes").
+
+    Rotation invariant; exact, up to roundoff, for any single-frequency motion c + A cos(2 pi f t)
+    + B sin(2 pi f t) (A, B (2,): a line, an ellipse, a circle); with axis b constant,
+    ``desa_frequency`` of axis a bit for bit; NaN where undefined.
+    """
+    r, rate = _check_detect_2d(r, rate)
     return _desa(r, rate)[0]
+
+
+def _detect(
+    r: np.ndarray, *, rate: float, threshold: float, dwell: float, rate_tol: float
+) -> np.ndarray:
+    """Rule (2) on r (n, d) (d = 1: planar; d = 2: the vector form of "Two axes"): the held DESA
+    frequency where the reference oscillates at or above ``threshold``, else 0; r checked."""
+    nyquist = rate / 2
+    threshold = _number(
+        "threshold", threshold, f"in (0, rate/2 = {nyquist}) Hz", lambda x: 0 < x < nyquist
+    )
+    dwell = _number(
+        "dwell", dwell, f">= one sample (1/rate = {1 / rate} s)", lambda x: x * rate >= 1
+    )
+    rate_tol = _number("rate_tol", rate_tol, "> 0 rad/s", lambda x: x > 0)
+    f, v = _desa(r, rate)
+    speed = np.abs(v[:, 0])
+    for i in range(1, v.shape[1]):
+        speed = np.hypot(speed, v[:, i])  # |v_k|; exactly |v_a| if v_b = 0 (hypot(x, 0) = |x|)
+    big = speed > rate_tol / rate
+    moving = big.copy()
+    moving[1:] |= big[:-1]  # still only after two still differences (a sampled peak gives one)
+    # The velocity's direction u_k = v_k / |v_k| where it moves, against the previous moving
+    # sample's: a reversal is a half turn of it (module docstring). Planar, u = +-1: the turn is
+    # 0 or a flip (dot < 0), and a flip is a sign change of v, the planar reversal.
+    n = v.shape[0]
+    u = np.zeros_like(v)
+    np.divide(v, speed[:, None], out=u, where=big[:, None])
+    last = np.maximum.accumulate(np.where(big, np.arange(n), -1))  # last moving sample <= k
+    prev = u[np.maximum(np.concatenate([[-1], last[:-1]]), 0)]  # the one before k
+    dot = np.sum(prev * u, axis=1)
+    flip = dot < 0.0  # more than a quarter turn within one sample: through rest
+    if v.shape[1] == 2:
+        cross = prev[:, 0] * u[:, 1] - prev[:, 1] * u[:, 0]
+        turn = np.where(flip, 0.0, np.arctan2(cross, dot))  # signed, |turn| <= pi / 2
+    else:
+        turn = np.zeros(n)
+    n_dwell = math.ceil(dwell * rate - 1e-9)
+    half_max = 0.5 / threshold  # s: a sine at f >= w_l reverses at least this often
+    out = np.zeros(n)
+    run, f_hat, seen, turned, last_rev, half, high = 0, 0.0, False, 0.0, -1, math.inf, False
+    for k, (mk, fk, bk, flk, tk) in enumerate(
+        zip(moving.tolist(), f.tolist(), big.tolist(), flip.tolist(), turn.tolist(), strict=True)
+    ):
+        if mk:
+            run += 1
+        else:  # at rest: a new episode starts from nothing
+            run, f_hat, seen, turned, last_rev, half = 0, 0.0, False, 0.0, -1, math.inf
+        if mk and not math.isnan(fk):  # undefined (a ramp, a joint): hold the last estimate
+            f_hat = fk
+        if bk:
+            if seen:  # a direction to turn from: the episode's previous moving sample
+                turned += tk
+                if flk or abs(turned) >= math.pi:  # a velocity reversal; two bound a half period
+                    if last_rev >= 0:
+                        half = (k - last_rev) / rate
+                    last_rev = k
+                    # keep the turn beyond the half turn (a smooth curve overshoots pi by up to
+                    # one sample's turn), so that reversals stay half a period apart on average
+                    turned = 0.0 if flk else turned - math.copysign(math.pi, turned)
+            seen = True
+        high = run >= n_dwell and f_hat >= threshold and (high or run == n_dwell or half < half_max)
+        if high:
+            out[k] = f_hat
+    return out
 
 
 def detect_frequency(
@@ -275,40 +510,32 @@ def detect_frequency(
     ``threshold``; an N-band table looks it up in its edges (``Bands.band_of``).
     """
     r, rate = _check_detect(r, rate)
-    nyquist = rate / 2
-    threshold = _number(
-        "threshold", threshold, f"in (0, rate/2 = {nyquist}) Hz", lambda x: 0 < x < nyquist
-    )
-    dwell = _number(
-        "dwell", dwell, f">= one sample (1/rate = {1 / rate} s)", lambda x: x * rate >= 1
-    )
-    rate_tol = _number("rate_tol", rate_tol, "> 0 rad/s", lambda x: x > 0)
-    f, v = _desa(r, rate)
-    big = np.abs(v) > rate_tol / rate
-    moving = big.copy()
-    moving[1:] |= big[:-1]  # still only after two still differences (a sampled peak gives one)
-    sign = np.where(big, np.sign(v), 0.0)
-    n_dwell = math.ceil(dwell * rate - 1e-9)
-    half_max = 0.5 / threshold  # s: a sine at f >= w_l reverses at least this often
-    out = np.zeros(r.size)
-    run, f_hat, s, last_rev, half, high = 0, 0.0, 0.0, -1, math.inf, False
-    for k, (mk, fk, sk) in enumerate(zip(moving.tolist(), f.tolist(), sign.tolist(), strict=True)):
-        if mk:
-            run += 1
-        else:  # at rest: a new episode starts from nothing
-            run, f_hat, s, last_rev, half = 0, 0.0, 0.0, -1, math.inf
-        if mk and not math.isnan(fk):  # undefined (a ramp, a joint): hold the last estimate
-            f_hat = fk
-        if sk != 0.0 and sk != s:
-            if s != 0.0:  # a velocity reversal; two of them bound a half period
-                if last_rev >= 0:
-                    half = (k - last_rev) / rate
-                last_rev = k
-            s = sk
-        high = run >= n_dwell and f_hat >= threshold and (high or run == n_dwell or half < half_max)
-        if high:
-            out[k] = f_hat
-    return out
+    return _detect(r[:, None], rate=rate, threshold=threshold, dwell=dwell, rate_tol=rate_tol)
+
+
+def detect_frequency_2d(
+    r: np.ndarray,
+    *,
+    rate: float,
+    threshold: float = W_L,
+    dwell: float = DETECT_DWELL,
+    rate_tol: float = DETECT_RATE_TOL,
+) -> np.ndarray:
+    """Real-time dominant frequency per sample (n,) Hz of the 2-D reference r (n, 2): rule (2) in
+    its vector form, one frequency for both axes (module docstring, "Two axes").
+
+    The motion test on the speed |v_k| (``rate_tol`` rad/s), eq. (1) with the vector Teager
+    energy (``desa_frequency_2d``), and a reversal where the velocity's direction has turned by
+    half a turn (a flip within one sample, or an accumulated turning angle of pi): all built from
+    rotation invariants, so any constant rotation of the axes gives the same result up to
+    roundoff, and each is the planar quantity, operation for operation, when axis b is constant,
+    so that case is ``detect_frequency`` of axis a bit for bit. This beats running the planar
+    detector per axis and taking f^ from the axis with more recent motion energy, which also
+    reduces to the planar one but picks an axis, so is not rotation invariant (a circle or a
+    45 deg line has no preferred axis). Strictly causal; options as ``detect_frequency``.
+    """
+    r, rate = _check_detect_2d(r, rate)
+    return _detect(r, rate=rate, threshold=threshold, dwell=dwell, rate_tol=rate_tol)
 
 
 def detect_modes(r: np.ndarray, *, rate: float, **options: float) -> np.ndarray:
@@ -317,6 +544,14 @@ def detect_modes(r: np.ndarray, *, rate: float, **options: float) -> np.ndarray:
     (``detect_frequency`` at its ``threshold``; ``options`` are its threshold, dwell and
     rate_tol, with its defaults)."""
     f = detect_frequency(r, rate=rate, **options)
+    return np.where(f > 0.0, HIGH_OMEGA, LOW_OMEGA).astype(np.int8)
+
+
+def detect_modes_2d(r: np.ndarray, *, rate: float, **options: float) -> np.ndarray:
+    """Real-time mode per sample (n,) int8, one for both axes of the 2-D reference r (n, 2):
+    HIGH_OMEGA where ``detect_frequency_2d`` (``options``: its threshold, dwell and rate_tol)
+    is > 0, else LOW_OMEGA; with axis b constant, ``detect_modes`` of axis a."""
+    f = detect_frequency_2d(r, rate=rate, **options)
     return np.where(f > 0.0, HIGH_OMEGA, LOW_OMEGA).astype(np.int8)
 
 

@@ -19,7 +19,7 @@ from srm.control.baseline import (
 )
 from srm.control.estimators import Estimator, ZeroEstimator
 from srm.control.multimodal import MultiModalEstimator
-from srm.control.references import Reference
+from srm.control.references import Reference, Reference2D
 
 SCHEMES = ("baseline", "low_omega", "high_omega", "multi_modal")  # the paper's four (Section V)
 
@@ -108,7 +108,9 @@ def make_controller(
 
 
 # --- about two axes: the 2-DoF twin (srm.twin.twin.Twin2D) --------------------------------------
-SCHEMES_2D = ("baseline", "low_omega", "high_omega")  # multi_modal: no 2-D classifier yet
+# SCHEMES about both axes; multi_modal switches two 2-D estimators by ONE mode for both axes (the
+# hysteretic element is one vector element: classifier.classify_modes_2d, detect_modes_2d)
+SCHEMES_2D = ("baseline", "low_omega", "high_omega", "multi_modal")
 
 
 @runtime_checkable
@@ -196,15 +198,37 @@ def make_controller_2d(
     gains: BaselineGains | tuple[BaselineGains, BaselineGains] | None = None,
     rate: float = 25.0,
     estimators: Mapping[str, Estimator2D] | None = None,
+    reference: Reference2D | None = None,
+    classifier: str = "offline",
 ) -> TrackingController2D:
-    """One of SCHEMES_2D about both axes: "baseline" (hat z = 0) or "low_omega"/"high_omega"
-    with that 2-D estimator from ``estimators`` (e.g. a ``PerAxisEstimator2D``)."""
+    """One of SCHEMES_2D about both axes: "baseline" (hat z = 0), "low_omega"/"high_omega" with
+    that 2-D estimator from ``estimators`` (e.g. a ``PerAxisEstimator2D``), or "multi_modal":
+    both switched by one mode for both axes, from the 2-D ``reference`` by ``classifier``
+    (multimodal.CLASSIFIERS), as ``make_controller`` in the plane."""
     if scheme not in SCHEMES_2D:
         raise ValueError(f"scheme must be one of {SCHEMES_2D} (2-D), got {scheme!r}")
     base = BaselineController2D(model, gains, rate=rate)
     if scheme == "baseline":
         return TrackingController2D(base, ZeroEstimator2D(), name=scheme)
     est = dict(estimators or {})
-    if scheme not in est:
-        raise ValueError(f"scheme {scheme!r} needs an estimator {scheme!r}; given {sorted(est)}")
-    return TrackingController2D(base, est[scheme], name=scheme)
+
+    def need(name: str) -> Estimator2D:
+        if name not in est:
+            raise ValueError(f"scheme {scheme!r} needs an estimator {name!r}; given {sorted(est)}")
+        return est[name]
+
+    if scheme != "multi_modal":
+        return TrackingController2D(base, need(scheme), name=scheme)
+    if reference is None:
+        raise ValueError("scheme 'multi_modal' needs the reference to classify (a Reference2D)")
+    if not isinstance(reference, Reference2D):
+        raise ValueError(
+            f"scheme 'multi_modal' about two axes classifies a Reference2D, got "
+            f"{type(reference).__name__} (lift a planar one: references.lift_reference)"
+        )
+    if reference.rate != rate:
+        raise ValueError(f"reference rate {reference.rate} Hz != control rate {rate} Hz")
+    z = MultiModalEstimator.from_reference(
+        need("low_omega"), need("high_omega"), reference, classifier=classifier
+    )
+    return TrackingController2D(base, z, name=scheme)

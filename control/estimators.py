@@ -12,6 +12,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
+import numpy as np
+
 
 @runtime_checkable
 class Estimator(Protocol):
@@ -82,6 +84,29 @@ class LearnedEstimator:
         if self.takes_tau:
             return float(self._step(x1, x2, tau))
         return float(self._step(x1, x2))
+
+
+class LearnedEstimator2D(LearnedEstimator):
+    """hat z (2,) from a streaming 2-D LSTM (learn.estimator ``StreamingEstimator2D``: x1, x2 and
+    tau each (2,)): the ``Estimator2D`` of ``srm.control.controller``. tau is passed when the
+    network reads it ("tau_a" or "tau_b" among its ``features``)."""
+
+    def __init__(self, streaming: Any, *, name: str = "lstm") -> None:
+        super().__init__(streaming, name=name)
+        features = getattr(streaming, "features", None)
+        if features is not None:
+            self.takes_tau = any(f in ("tau_a", "tau_b") for f in features)
+
+    @classmethod
+    def from_checkpoint(cls, path: str | Path, *, name: str | None = None) -> LearnedEstimator2D:
+        """Load a learn.estimator 2-D checkpoint as its plain-numpy streaming form."""
+        from srm.learn.estimator import StreamingEstimator2D
+
+        return cls(StreamingEstimator2D.from_checkpoint(path), name=name or Path(path).stem)
+
+    def step(self, x1: Any, x2: Any, tau: Any) -> Any:  # type: ignore[override]
+        out = self._step(x1, x2, tau) if self.takes_tau else self._step(x1, x2)
+        return np.asarray(out, dtype=float)
 
 
 class OracleEstimator:

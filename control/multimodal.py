@@ -9,6 +9,12 @@ ending at each sample (footnote 1); "realtime", ``detect_modes``, causal and swi
 about 0.8 s. The causal ones use only past reference samples at each sample, which is exactly what
 a real-time classifier would output.
 
+Two axes: the same switch over ``controller.Estimator2D``s (hat z (2,)), with ONE mode for both
+axes from the 2-D classifier of the vector reference (``classify_modes_2d``,
+``detect_modes_2d``): ``from_reference`` with a ``Reference2D``. The twin's hysteretic element is
+one vector element with one state, so both axes' hat z come from one 2-D network fed both axes:
+one mode selects it for both, never one network per axis.
+
 Beyond two modes: (B0)-(B2) blend N estimators, (B3) gives the band of a sample for a bands table
 (``srm.learn.bands``), ``multi_band_estimator`` blends N band networks by (B1) over it, and
 ``FrequencyAwareEstimator`` is one network reading the detector's frequency instead.
@@ -17,6 +23,7 @@ Beyond two modes: (B0)-(B2) blend N estimators, (B3) gives the band of a sample 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any, Protocol
 
 import numpy as np
 from srm.control.classifier import (
@@ -26,22 +33,64 @@ from srm.control.classifier import (
     W_L,
     WINDOW,
     classify_modes,
+    classify_modes_2d,
     detect_frequency,
     detect_modes,
+    detect_modes_2d,
     stft_dominant_frequency,
 )
 from srm.control.estimators import Estimator
-from srm.control.references import Reference
+from srm.control.references import Reference, Reference2D
 
 CLASSIFIERS = ("offline", "causal", "realtime")
 
 
+class Switchable(Protocol):
+    """What the switch steps: an ``Estimator`` (floats -> hat z, N m) or a
+    ``controller.Estimator2D`` ((2,) arrays -> hat z (2,)); all of one kind."""
+
+    name: str
+
+    def reset(self) -> None: ...
+
+    def step(self, x1: Any, x2: Any, tau: Any) -> Any: ...
+
+
+def mode_schedule(
+    reference: Reference | Reference2D,
+    *,
+    classifier: str = "offline",
+    threshold: float = W_L,
+    window: int = WINDOW,
+    nfft: int = NFFT,
+) -> np.ndarray:
+    """The mode per sample (n,) int8 of ``reference`` by ``classifier`` (one of CLASSIFIERS): of
+    ``r1`` (n,) by the planar classifier, or one mode for both axes of a ``Reference2D``'s r1
+    (n, 2) by the 2-D one (summed power spectrum; vector DESA); ``window``, ``nfft``: the STFT's."""
+    if classifier not in CLASSIFIERS:
+        raise ValueError(f"classifier must be one of {CLASSIFIERS}, got {classifier!r}")
+    two = isinstance(reference, Reference2D)
+    if classifier == "realtime":
+        detect = detect_modes_2d if two else detect_modes
+        return detect(reference.r1, rate=reference.rate, threshold=threshold)
+    classify = classify_modes_2d if two else classify_modes
+    return classify(
+        reference.r1,
+        rate=reference.rate,
+        threshold=threshold,
+        window=window,
+        nfft=nfft,
+        causal=classifier == "causal",
+    )
+
+
 class MultiModalEstimator:
-    """hat z_k = estimators[modes[k]].step(...) with all estimators stepped (bumpless switch)."""
+    """hat z_k = estimators[modes[k]].step(...) with all estimators stepped (bumpless switch);
+    planar ``Estimator``s or 2-D ``controller.Estimator2D``s (hat z (2,), one mode for both)."""
 
     name = "multi_modal"
 
-    def __init__(self, estimators: Sequence[Estimator], modes: np.ndarray) -> None:
+    def __init__(self, estimators: Sequence[Switchable], modes: np.ndarray) -> None:
         """``estimators[i]`` serves mode i (LOW_OMEGA = 0, HIGH_OMEGA = 1); ``modes`` is (n,)."""
         self.estimators = tuple(estimators)
         if len(self.estimators) < 1:
@@ -60,9 +109,9 @@ class MultiModalEstimator:
     @classmethod
     def from_reference(
         cls,
-        low: Estimator,
-        high: Estimator,
-        reference: Reference,
+        low: Switchable,
+        high: Switchable,
+        reference: Reference | Reference2D,
         *,
         classifier: str = "offline",
         threshold: float = W_L,
@@ -70,21 +119,13 @@ class MultiModalEstimator:
         nfft: int = NFFT,
     ) -> MultiModalEstimator:
         """Low-/high-omega estimators switched by ``classifier`` (one of CLASSIFIERS) on
-        ``reference.r1``; ``window`` and ``nfft`` are the STFT's."""
-        if classifier not in CLASSIFIERS:
-            raise ValueError(f"classifier must be one of {CLASSIFIERS}, got {classifier!r}")
-        if classifier == "realtime":
-            modes = detect_modes(reference.r1, rate=reference.rate, threshold=threshold)
-        else:
-            modes = classify_modes(
-                reference.r1,
-                rate=reference.rate,
-                threshold=threshold,
-                window=window,
-                nfft=nfft,
-                causal=classifier == "causal",
-            )
-        est: list[Estimator | None] = [None, None]
+        ``reference.r1`` (``mode_schedule``): planar ``Estimator``s on a ``Reference``, or
+        ``Estimator2D``s on a ``Reference2D`` (one mode for both axes); ``window`` and ``nfft``
+        are the STFT's."""
+        modes = mode_schedule(
+            reference, classifier=classifier, threshold=threshold, window=window, nfft=nfft
+        )
+        est: list[Switchable | None] = [None, None]
         est[LOW_OMEGA], est[HIGH_OMEGA] = low, high
         return cls(est, modes)  # type: ignore[arg-type]
 
@@ -94,10 +135,11 @@ class MultiModalEstimator:
             e.reset()
         self.k = 0
         self.active = self.modes[0]
-        self.outputs: tuple[float, ...] = (0.0,) * len(self.estimators)
+        self.outputs: tuple[Any, ...] = (0.0,) * len(self.estimators)
 
-    def step(self, x1: float, x2: float, tau: float) -> float:
-        """Step all estimators with sample k's inputs; return the active one's hat z (N m)."""
+    def step(self, x1: Any, x2: Any, tau: Any) -> Any:
+        """Step all estimators with sample k's inputs; return the active one's hat z (N m; (2,)
+        about axes a, b for 2-D estimators)."""
         if self.k >= len(self.modes):
             raise IndexError(
                 f"the mode schedule holds {len(self.modes)} samples; sample {self.k} requested"

@@ -15,6 +15,7 @@ from typing import Any
 from srm.control.estimators import Estimator, LearnedEstimator
 from srm.learn.targets import BranchCentre
 from srm.sysid.plant import PlantModel
+from srm.sysid.plant2d import PlantModel2D
 from srm.twin.atomic import FileCheck, seal_json
 from srm.twin.params import SRMParams
 
@@ -28,11 +29,26 @@ RESULTS_MD = "results.md"  # srm track
 RECORDING = "recording.rrd"  # srm track, srm record
 MANIFEST = "manifest.json"  # srm reproduce
 BANDS = ("low_omega", "high_omega")
+# srm reproduce --dof 2 (srm.experiments.reproduce2d), beside the planar files
+IDENTIFICATION_2D = "identification_2d.json"
+DATA_2D_DIR = "data_2d"  # data_2d/<band>.npz + .json
+ESTIMATORS_2D_DIR = "estimators_2d"  # estimators_2d/<band>.pt + <band>_loss.png
+TRAINING_2D = "training_2d.json"
+RESULTS_2D_JSON = "results_2d.json"
+RESULTS_2D_MD = "results_2d.md"
+FIG_2D = "fig_2dof_tip_angle_tracking.png"
+RECORDING_2D = "recording_2d.rrd"
+MANIFEST_2D = "manifest_2d.json"
 
 
 def checkpoint_path(out_dir: str | Path, band: str) -> Path:
     """DIR/estimators/<band>.pt."""
     return Path(out_dir) / ESTIMATORS_DIR / f"{band}.pt"
+
+
+def checkpoint_path_2d(out_dir: str | Path, band: str) -> Path:
+    """DIR/estimators_2d/<band>.pt."""
+    return Path(out_dir) / ESTIMATORS_2D_DIR / f"{band}.pt"
 
 
 def _refuse_other_params(path: Path, digest: Any, params: SRMParams, remedy: str) -> None:
@@ -126,6 +142,29 @@ def load_identification(
     except ValueError as exc:  # the values: finite coefficients, damping > 0, inertia > 0
         raise ValueError(f"{path}: {exc}; {check.remedy}") from None
     return plant, centre
+
+
+def load_identification_2d(
+    out_dir: str | Path, params: SRMParams, *, quick: bool | None = None
+) -> PlantModel2D:
+    """The 2-DoF model (``PlantModel2D``) from DIR/identification_2d.json, refused unless
+    ``srm reproduce --dof 2`` made it from ``params`` (and, given ``quick``, with that profile) and
+    it is unchanged since."""
+    path = Path(out_dir) / IDENTIFICATION_2D
+    q = " --quick" if quick else ""
+    remedy = f"srm reproduce --dof 2 --force --out {path.parent}{q}"
+    if not path.exists():
+        raise FileNotFoundError(f"{path} is missing: run `{remedy}`")
+    check = FileCheck(path, f"rerun `{remedy}`")
+    data = check.read_sealed()
+    meta = check.mapping(check.get(data, "meta"), "meta", ("params_digest",))
+    check.string(meta["params_digest"], "meta.params_digest")
+    _refuse_other_params(path, meta["params_digest"], params, remedy)
+    _refuse_other_profile(f"{path.parent} was identified", meta.get("quick"), quick, remedy)
+    try:
+        return PlantModel2D.from_dict(check.mapping(check.get(data, "plant"), "plant"))
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}; {check.remedy}") from None
 
 
 def training_profile(out_dir: str | Path) -> bool | None:

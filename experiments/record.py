@@ -8,6 +8,8 @@ only measurements; the twin's truth (joint angles, pressures, z_true, the CC res
 beside it for the recording alone.
 
 ``record_run`` turns any closed-loop run on the twin into a recording; ``srm reproduce`` uses it.
+``record_run_2d`` runs the 2-D loop on a fresh 2-DoF twin (``Twin2D``, through ``RecordingPlant2D``)
+and records it (``write_recording_2d``).
 """
 
 from __future__ import annotations
@@ -27,16 +29,21 @@ import numpy as np
 import rerun as rr
 from srm.control.baseline import BaselineGains
 from srm.control.classifier import MODE_NAMES, WINDOW, stft_dominant_frequency
-from srm.control.controller import SCHEMES, make_controller
+from srm.control.controller import SCHEMES, TrackingController2D, make_controller
 from srm.control.estimators import Estimator
-from srm.control.loop import ClosedLoopResult, run_closed_loop
-from srm.control.plants import Sample, TwinPlant
-from srm.control.references import CombinedConfig, Reference, combined_reference
+from srm.control.loop import (
+    ClosedLoopResult,
+    ClosedLoopResult2D,
+    run_closed_loop,
+    run_closed_loop_2d,
+)
+from srm.control.plants import TwinPlant, TwinPlant2D
+from srm.control.references import CombinedConfig, Reference, Reference2D, combined_reference
 from srm.experiments import files
 from srm.experiments.cli import add_common, load_common_params
 from srm.experiments.files import BANDS
 from srm.experiments.progress import header, snapshot, summary
-from srm.experiments.recording import APPLICATION_ID, write_recording
+from srm.experiments.recording import APPLICATION_ID, write_recording, write_recording_2d
 from srm.sysid.plant import PlantModel
 from srm.twin.params import SRMParams
 from tqdm import tqdm
@@ -54,18 +61,20 @@ def record_reference(*, quick: bool = False, rate: float = 25.0) -> Reference:
 
 @dataclass(frozen=True)
 class TwinHistory:
-    """The twin's truth at every control sample of a run (evaluation and recordings only)."""
+    """The twin's truth at every control sample of a run (evaluation and recordings only).
+
+    Per-axis quantities are (T,) for the planar twin and (T, 2) (axes a, b) for the 2-DoF one."""
 
     t: np.ndarray  # s, (T,)
     qpos: np.ndarray  # rad, (T, nq) hinge angles
-    x1_true: np.ndarray  # rad, (T,)
-    z_true: np.ndarray  # N m, (T,) eq. 1b
+    x1_true: np.ndarray  # rad, (T,) or (T, 2)
+    z_true: np.ndarray  # N m, (T,) or (T, 2) eq. 1b
     pressures: np.ndarray  # bar, (T, 3) group pressures after the regulator lag
     cc_residual: np.ndarray  # rad, (T,)
 
     @classmethod
     def from_truths(cls, truths: Sequence[Any]) -> TwinHistory:
-        """Stack ``twin.Truth`` records (one per sample, in order)."""
+        """Stack ``twin.Truth`` (or ``Truth2D``) records (one per sample, in order)."""
         if not truths:
             raise ValueError("TwinHistory needs at least one Truth, got none")
         return cls(
@@ -78,20 +87,23 @@ class TwinHistory:
         )
 
 
-class RecordingPlant(TwinPlant):
-    """``TwinPlant`` that keeps the twin's full Truth of every sample the loop reads truth at.
+class _TruthLog:
+    """Keeps the twin's full Truth of every sample the loop reads truth at (a mixin before a
+    ``TwinPlant`` or ``TwinPlant2D``).
 
-    ``run_closed_loop`` reads ``plant.truth()`` once per sample k, before stepping; the Truth is
-    keyed by the twin's sample index, so extra reads of the same sample change nothing.
+    The loops read ``plant.truth()`` once per sample k, before stepping; the Truth is keyed by
+    the twin's sample index, so extra reads of the same sample change nothing.
     """
 
-    def reset(self) -> Sample:
-        self._truths: dict[int, Any] = {}
-        return super().reset()
+    twin: Any
 
-    def truth(self) -> tuple[float, float]:
-        tr = self.twin.truth()  # type: ignore[attr-defined]
-        self._truths[int(self.twin.sample_index)] = tr  # type: ignore[attr-defined]
+    def reset(self) -> Any:
+        self._truths: dict[int, Any] = {}
+        return super().reset()  # type: ignore[misc]
+
+    def truth(self) -> tuple[Any, Any]:
+        tr = self.twin.truth()
+        self._truths[int(self.twin.sample_index)] = tr
         return tr.x1, tr.z_true
 
     def history(self) -> TwinHistory:
@@ -100,6 +112,16 @@ class RecordingPlant(TwinPlant):
         if keys != list(range(len(keys))):
             raise ValueError(f"truth was not read at every sample 0..{len(keys) - 1}")
         return TwinHistory.from_truths([self._truths[k] for k in keys])
+
+
+class RecordingPlant(_TruthLog, TwinPlant):
+    """``TwinPlant`` that keeps the twin's full Truth of every sample the loop reads truth at
+    (``history()``: qpos, pressures, z_true, ... per sample)."""
+
+
+class RecordingPlant2D(_TruthLog, TwinPlant2D):
+    """``TwinPlant2D`` that keeps the 2-DoF twin's full Truth2D of every sample the loop reads
+    truth at (``history()``: qpos, pressures, z_true (T, 2), ... per sample)."""
 
 
 def reference_spectrogram(
@@ -116,7 +138,7 @@ def reference_spectrogram(
     return stft.freqs, stft.t[:n], (stft.magnitude[:n] ** 2).T
 
 
-def mode_labels(result: ClosedLoopResult) -> list[str]:
+def mode_labels(result: ClosedLoopResult | ClosedLoopResult2D) -> list[str]:
     """Per-sample mode names: the classifier's for multi-modal runs, else the scheme's name."""
     return [MODE_NAMES[m] if m >= 0 else result.scheme for m in result.mode.tolist()]
 
@@ -175,6 +197,72 @@ def record_run(
         spawn=spawn,
         live=live,
     )
+
+
+def _rmse_note(result: ClosedLoopResult2D, segment: str) -> str:
+    """The tip-angle distance's RMSE (sensor x1 against the command) and each axis', as text."""
+    a, b = result.rmse_axes(segment)
+    return f"{result.rmse(segment):.4g} (a {a:.4g}, b {b:.4g})"
+
+
+def record_run_2d(
+    path: str | Path,
+    params: SRMParams,
+    controller: TrackingController2D,
+    reference: Reference2D,
+    *,
+    seed: int,
+    approximate_2d: bool = True,
+    info: Mapping[str, Any] | None = None,
+    command_limit: float | None = None,
+    spawn: bool = False,
+    live: Callable[[Any], rr.RecordingStream] | None = None,
+) -> ClosedLoopResult2D:
+    """Run ``controller`` along ``reference`` on a fresh ``Twin2D(params, seed, approximate_2d)``
+    (``run_closed_loop_2d`` through a ``RecordingPlant2D``) and write its recording to ``path``
+    (``write_recording_2d``: the rod in 3D, the tip-angle plane, per-axis histories).
+
+    ``command_limit`` (bar) is ``TwinPlant2D``'s; ``info`` is added to the recording's note;
+    ``spawn`` and ``live`` are ``write_recording``'s. Returns the run's result.
+    """
+    from srm.twin.twin import Twin2D  # the twin's build is only needed here, as in ``run``
+
+    twin = Twin2D(params, seed=seed, approximate_2d=approximate_2d)
+    plant = RecordingPlant2D(twin, command_limit=command_limit)
+    result = run_closed_loop_2d(plant, controller, reference)
+    history = plant.history()
+    n = result.t.size
+    names = dict.fromkeys(seg.name for seg in result.segments if seg.start < n)
+    notes = {
+        "scheme": result.scheme,
+        "reference": reference.name or "(unnamed)",
+        "seed": seed,
+        "approximate_2d": approximate_2d,
+        "diverged": result.diverged,
+        **{f"RMSE {k} (rad)": _rmse_note(result, k) for k in ("all", *names)},
+        **dict(info or {}),
+    }
+    modes = result.mode
+    write_recording_2d(
+        path,
+        model=twin.model,
+        t=result.t,
+        qpos=history.qpos,
+        x1=result.x1,
+        r1=result.r1,
+        z_true=history.z_true,
+        z_hat={result.scheme: result.z_hat},
+        pressures=history.pressures,
+        cc_residual=history.cc_residual,
+        # a multi-modal estimator's active mode (>= 0) where one ran, else none to show
+        mode=np.array(mode_labels(result)) if np.any(modes >= 0) else None,
+        command=result.tau_applied / plant.gamma,
+        x1_true=history.x1_true,
+        info=notes,
+        spawn=spawn,
+        live=live,
+    )
+    return result
 
 
 # --- srm record ---------------------------------------------------------------------------------

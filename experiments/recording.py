@@ -28,6 +28,25 @@ Entity paths (all SI units; rad, N m, bar, Hz):
   frequency from 0 Hz up to ``spectrogram_f_max``, columns = time), and
   ``spectrogram/dominant_hz``: its dominant frequency per spectrogram column (Hz, paper Fig. 3).
 - ``info``: a markdown note (static) with the caller's metadata.
+
+``write_recording_2d`` records the 2-DoF twin (``srm.twin.twin.Twin2D``: a hinge pair per segment
+about axes a = -y, in the plane of gravity, and b = -z; tip angles x1 = (theta_a, theta_b)) on the
+same time lines, written as atomically. Its entity paths, ``{a,b}`` one per axis:
+
+- ``world``, ``world/base``, ``world/links/link_i``, ``world/tip``, ``world/tip_trace``: as above,
+  the chain now bending in 3D (theta_a > 0 lifts the tip along +z, theta_b > 0 moves it along -y).
+- ``plots/tracking/{a,b}/{x1,r1}`` (+ ``x1_true``): each axis' tip angle and reference (rad).
+- ``plots/hysteresis/{a,b}/z_true``, ``plots/hysteresis/{a,b}/z_hat/<name>``: z per axis (N m).
+- ``plots/pressures/group_{0,1,2}``: group pressures (bar), ``plots/pressures/command/{a,b}``: the
+  command (A_a, A_b) (bar).
+- ``plots/mode``, ``states/mode``: as above, only when a mode is given.
+- ``plots/cc_residual``: the shape's distance from constant curvature over both axes (rad).
+- ``tip_angle/reference``: the reference's whole path r1 in tip-angle space (static line strip,
+  x = theta_a, y = theta_b, rad; rerun's 2D views draw y downwards), ``tip_angle/target``: r1 per
+  sample (a point), ``tip_angle/tip``: the measured x1 per sample (a point),
+  ``tip_angle/tip_trace``: its whole path (static line strip), ``tip_angle/axes``: the theta_a and
+  theta_b axes through 0 (static).
+- ``info``: as above.
 """
 
 from __future__ import annotations
@@ -67,11 +86,23 @@ CC_RESIDUAL = "plots/cc_residual"
 SPECTROGRAM = "spectrogram/power"
 DOMINANT = "spectrogram/dominant_hz"
 INFO = "info"
+AXES = ("a", "b")  # the 2-DoF twin's bending axes: column 0 and column 1 of its (T, 2) series
+TIP_ANGLE = "tip_angle"
+TIP_ANGLE_REFERENCE = "tip_angle/reference"
+TIP_ANGLE_TARGET = "tip_angle/target"
+TIP_ANGLE_TIP = "tip_angle/tip"
+TIP_ANGLE_TRACE = "tip_angle/tip_trace"
+TIP_ANGLE_AXES = "tip_angle/axes"
 
 DB_FLOOR = -60.0  # dB re the spectrogram's maximum: the tensor's lower bound
 _TIP_AXIS_LENGTH = 0.01  # m, drawn length of the tip frame's axes
 _GROUP_COLORS = ((214, 39, 40), (44, 160, 44), (31, 119, 180))
 _HAT_COLORS = ((255, 127, 14), (148, 103, 189), (140, 86, 75), (227, 119, 194), (188, 189, 34))
+_TRACK_COLORS = {"r1": (128, 128, 128), "x1": (31, 119, 180), "x1_true": (255, 127, 14)}
+# The camera's offset from the model's centre, in model extents: planar from the side (-y) so the
+# vertical bending plane faces the viewer; 2-DoF from behind, above and aside to see both axes.
+_EYE_PLANAR = (0.05, -0.65, 0.15)
+_EYE_2D = (-0.35, -0.5, 0.35)
 
 
 @dataclass(frozen=True)
@@ -205,6 +236,43 @@ def _spectrogram(spec: Any, *, f_max: float, max_columns: int) -> _Spectrogram:
 
 
 # --- the recording ------------------------------------------------------------------------------
+def _eye(model: mujoco.MjModel | None, offset: Sequence[float]) -> rrb.EyeControls3D | None:
+    """A 3D camera at the model's centre + extent * offset, looking at the centre, z up."""
+    if model is None:
+        return None
+    centre = np.asarray(model.stat.center, dtype=float)
+    extent = float(model.stat.extent)  # m
+    return rrb.EyeControls3D(
+        position=centre + extent * np.asarray(offset, dtype=float),
+        look_target=centre,
+        eye_up=[0.0, 0.0, 1.0],
+    )
+
+
+def _twin_tabs(eye: rrb.EyeControls3D | None) -> rrb.Tabs:
+    return rrb.Tabs(
+        rrb.Spatial3DView(origin=WORLD, name="twin (3D)", eye_controls=eye),
+        rrb.TextDocumentView(origin=INFO, name="info"),
+    )
+
+
+def _hysteresis_name(z_hat_names: Sequence[str]) -> str:
+    if not z_hat_names:
+        return "z_true (N m)"
+    return "z_true vs " + ", ".join(f"hat z ({n})" for n in z_hat_names) + " (N m)"
+
+
+def _layout(root: Any) -> rrb.Blueprint:
+    """``root`` with the time panel on simulated time and the side panels collapsed."""
+    return rrb.Blueprint(
+        root,
+        rrb.TimePanel(timeline=TIMELINE_TIME),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        collapse_panels=False,
+    )
+
+
 def blueprint(
     *,
     z_hat_names: Sequence[str] = (),
@@ -216,21 +284,7 @@ def blueprint(
     With ``model``, the 3D camera looks at the model's centre from the side (-y), so the vertical
     bending plane faces the viewer.
     """
-    eye = None
-    if model is not None:
-        centre = np.asarray(model.stat.center, dtype=float)
-        extent = float(model.stat.extent)  # m
-        eye = rrb.EyeControls3D(
-            position=centre + extent * np.array([0.05, -0.65, 0.15]),
-            look_target=centre,
-            eye_up=[0.0, 0.0, 1.0],
-        )
-    left: list[Any] = [
-        rrb.Tabs(
-            rrb.Spatial3DView(origin=WORLD, name="twin (3D)", eye_controls=eye),
-            rrb.TextDocumentView(origin=INFO, name="info"),
-        )
-    ]
+    left: list[Any] = [_twin_tabs(_eye(model, _EYE_PLANAR))]
     if spectrogram:
         left.append(
             rrb.TensorView(
@@ -243,10 +297,9 @@ def blueprint(
                 scalar_mapping=rrb.TensorScalarMapping(colormap="viridis"),
             )
         )
-    hyst_name = "z_true vs " + ", ".join(f"hat z ({n})" for n in z_hat_names) + " (N m)"
     right: list[Any] = [
         rrb.TimeSeriesView(origin=TRACKING, name="x1 vs r1 (rad)"),
-        rrb.TimeSeriesView(origin=HYSTERESIS, name=hyst_name if z_hat_names else "z_true (N m)"),
+        rrb.TimeSeriesView(origin=HYSTERESIS, name=_hysteresis_name(z_hat_names)),
         rrb.TimeSeriesView(origin=PRESSURES, name="group pressures (bar)"),
         rrb.Horizontal(
             rrb.StateTimelineView(origin=MODE_STATE, name="active mode"),
@@ -255,13 +308,59 @@ def blueprint(
     ]
     if spectrogram:
         right.append(rrb.TimeSeriesView(origin=DOMINANT, name="dominant frequency (Hz)"))
-    return rrb.Blueprint(
-        rrb.Horizontal(rrb.Vertical(*left, row_shares=[3, 2][: len(left)]), rrb.Vertical(*right)),
-        rrb.TimePanel(timeline=TIMELINE_TIME),
-        rrb.BlueprintPanel(state="collapsed"),
-        rrb.SelectionPanel(state="collapsed"),
-        collapse_panels=False,
+    return _layout(
+        rrb.Horizontal(rrb.Vertical(*left, row_shares=[3, 2][: len(left)]), rrb.Vertical(*right))
     )
+
+
+def _square_bounds(points: np.ndarray, margin: float = 0.1) -> rrb.VisualBounds2D:
+    """Equal x and y ranges about the points' bounding box (+ margin each side), so that a circle
+    in tip-angle space shows as a circle."""
+    lo, hi = np.nanmin(points, axis=0), np.nanmax(points, axis=0)
+    centre = 0.5 * (lo + hi)
+    half = 0.5 * float(np.max(hi - lo)) * (1.0 + 2.0 * margin) or 0.1  # rad; 0.1: a still run
+    return rrb.VisualBounds2D(
+        x_range=[centre[0] - half, centre[0] + half],
+        y_range=[centre[1] - half, centre[1] + half],
+    )
+
+
+def blueprint_2d(
+    *,
+    z_hat_names: Sequence[str] = (),
+    mode: bool = False,
+    model: mujoco.MjModel | None = None,
+    tip_angles: np.ndarray | None = None,
+) -> rrb.Blueprint:
+    """The 2-DoF layout: the 3D twin over the tip-angle plane on the left, per-axis histories on
+    the right (the mode's timeline only with ``mode``).
+
+    With ``model`` the 3D camera looks at the model's centre from behind, above and aside, so that
+    bending about both axes shows; ``tip_angles`` ((T, 2) rad) frame the tip-angle view.
+    """
+    bounds = None if tip_angles is None else _square_bounds(np.asarray(tip_angles, dtype=float))
+    tip_view = rrb.Spatial2DView(
+        origin=TIP_ANGLE,
+        name="tip angles: reference vs measured x1 (theta_a right, theta_b down; rad)",
+        visual_bounds=bounds,
+    )
+    hyst = _hysteresis_name(z_hat_names)
+    bottom: list[Any] = [rrb.TimeSeriesView(origin=CC_RESIDUAL, name="CC residual (rad)")]
+    if mode:
+        bottom.insert(0, rrb.StateTimelineView(origin=MODE_STATE, name="active mode"))
+    right = rrb.Vertical(
+        *(
+            rrb.TimeSeriesView(origin=f"{TRACKING}/{ax}", name=f"{ax}: x1 vs r1 (rad)")
+            for ax in AXES
+        ),
+        rrb.Horizontal(
+            *(rrb.TimeSeriesView(origin=f"{HYSTERESIS}/{ax}", name=f"{ax}: {hyst}") for ax in AXES)
+        ),
+        rrb.TimeSeriesView(origin=PRESSURES, name="group pressures, command (A_a, A_b) (bar)"),
+        rrb.Horizontal(*bottom),
+    )
+    left = rrb.Vertical(_twin_tabs(_eye(model, _EYE_2D)), tip_view, row_shares=[3, 2])
+    return _layout(rrb.Horizontal(left, right))
 
 
 def _indexes(samples: np.ndarray, times: np.ndarray) -> list[rr.TimeColumn]:
@@ -349,9 +448,11 @@ def _log_geom(rec: rr.RecordingStream, model: mujoco.MjModel, g: int, parent: st
     rec.log(entity, shape, static=True)
 
 
-def _info_markdown(info: Mapping[str, Any] | None, n: int, duration: float) -> str:
+def _info_markdown(
+    info: Mapping[str, Any] | None, n: int, duration: float, *, title: str = "SRM twin recording"
+) -> str:
     lines = [
-        "# SRM twin recording",
+        f"# {title}",
         "",
         f"{n} samples, {duration:.2f} s simulated. Time lines: `{TIMELINE_SAMPLE}` (sample "
         f"index) and `{TIMELINE_TIME}` (simulated time).",
@@ -405,32 +506,68 @@ class _Run:
     info: str  # markdown
 
 
+def _log_tracking(
+    rec: rr.RecordingStream,
+    prefix: str,
+    index: list[rr.TimeColumn],
+    tracking: Mapping[str, np.ndarray],
+    suffix: str = "",
+) -> None:
+    for name, values in tracking.items():
+        label = name + suffix
+        _scalars(rec, f"{prefix}/{name}", index, values, name=label, color=_TRACK_COLORS[name])
+
+
+def _log_hysteresis(
+    rec: rr.RecordingStream,
+    prefix: str,
+    index: list[rr.TimeColumn],
+    z_true: np.ndarray,
+    z_hat: Mapping[str, np.ndarray],
+    suffix: str = "",
+) -> None:
+    _scalars(rec, f"{prefix}/z_true", index, z_true, name="z_true" + suffix, color=(0, 0, 0))
+    for i, (name, z) in enumerate(z_hat.items()):
+        color = _HAT_COLORS[i % len(_HAT_COLORS)]
+        label = f"hat z ({name}){suffix}"
+        _scalars(rec, f"{prefix}/z_hat/{name}", index, z, name=label, color=color)
+
+
+def _log_pressures(rec: rr.RecordingStream, index: list[rr.TimeColumn], p: np.ndarray) -> None:
+    for g in range(3):
+        entity = f"{PRESSURES}/group_{g}"
+        _scalars(rec, entity, index, p[:, g], name=f"group {g}", color=_GROUP_COLORS[g])
+
+
+def _log_mode(
+    rec: rr.RecordingStream,
+    t: np.ndarray,
+    index: list[rr.TimeColumn],
+    codes: np.ndarray,
+    labels: Sequence[str],
+) -> None:
+    """The mode code per sample, and its labelled state changes (one row per switch)."""
+    _scalars(rec, MODE, index, codes.astype(float), name="mode code", color=(0, 0, 0))
+    switches = np.flatnonzero(np.r_[True, codes[1:] != codes[:-1]])
+    rec.send_columns(
+        MODE_STATE,
+        indexes=_indexes(switches, t[switches]),
+        columns=rr.StateChange.columns(state=[labels[int(k)] for k in switches]),
+    )
+
+
 def _log_run(rec: rr.RecordingStream, model: mujoco.MjModel, run: _Run) -> None:
     """Everything of one run into ``rec``: whole series per entity with send_columns."""
     t = run.t
     index = _indexes(np.arange(t.size), t)
     rec.log(INFO, rr.TextDocument(run.info, media_type="text/markdown"), static=True)
     _log_model(rec, model, link_poses(model, run.qpos), index)
-    colors = {"r1": (128, 128, 128), "x1": (31, 119, 180), "x1_true": (255, 127, 14)}
-    for name, values in run.tracking.items():
-        _scalars(rec, f"{TRACKING}/{name}", index, values, name=name, color=colors[name])
-    _scalars(rec, f"{HYSTERESIS}/z_true", index, run.z_true, name="z_true", color=(0, 0, 0))
-    for i, (name, z) in enumerate(run.z_hat.items()):
-        color = _HAT_COLORS[i % len(_HAT_COLORS)]
-        _scalars(rec, f"{HYSTERESIS}/z_hat/{name}", index, z, name=f"hat z ({name})", color=color)
-    for g in range(3):
-        entity = f"{PRESSURES}/group_{g}"
-        _scalars(rec, entity, index, run.pressures[:, g], name=f"group {g}", color=_GROUP_COLORS[g])
+    _log_tracking(rec, TRACKING, index, run.tracking)
+    _log_hysteresis(rec, HYSTERESIS, index, run.z_true, run.z_hat)
+    _log_pressures(rec, index, run.pressures)
     if run.command is not None:
         _scalars(rec, f"{PRESSURES}/command", index, run.command, name="command A", color=(0, 0, 0))
-    _scalars(rec, MODE, index, run.mode_codes.astype(float), name="mode code", color=(0, 0, 0))
-    codes = run.mode_codes
-    switches = np.flatnonzero(np.r_[True, codes[1:] != codes[:-1]])
-    rec.send_columns(
-        MODE_STATE,
-        indexes=_indexes(switches, t[switches]),
-        columns=rr.StateChange.columns(state=[run.mode_labels[k] for k in switches]),
-    )
+    _log_mode(rec, t, index, run.mode_codes, run.mode_labels)
     _scalars(rec, CC_RESIDUAL, index, run.cc_residual, name="CC residual", color=(0, 0, 0))
     spec = run.spectrogram
     if spec is not None:
@@ -441,6 +578,125 @@ def _log_run(rec: rr.RecordingStream, model: mujoco.MjModel, run: _Run) -> None:
         samples = np.rint((spec.times - t[0]) * rate).astype(np.int64)
         index = _indexes(samples, spec.times)
         _scalars(rec, DOMINANT, index, spec.dominant, name="dominant frequency", color=(0, 0, 0))
+
+
+@dataclass(frozen=True)
+class _Run2D:
+    """The validated inputs of one 2-DoF recording; (T, 2) series have a column per axis."""
+
+    t: np.ndarray  # s, (T,)
+    qpos: np.ndarray  # rad, (T, nq)
+    tracking: dict[str, np.ndarray]  # r1, x1 (+ x1_true), rad, (T, 2)
+    z_true: np.ndarray  # N m, (T, 2)
+    z_hat: dict[str, np.ndarray]  # N m, (T, 2) per estimator
+    pressures: np.ndarray  # bar, (T, 3)
+    command: np.ndarray | None  # bar, (T, 2)
+    mode_codes: np.ndarray | None  # (T,) int
+    mode_labels: list[str] | None  # (T,) label per sample
+    cc_residual: np.ndarray  # rad, (T,)
+    info: str  # markdown
+
+
+def _log_tip_angle(
+    rec: rr.RecordingStream, index: list[rr.TimeColumn], r1: np.ndarray, x1: np.ndarray
+) -> None:
+    """Tip-angle space: the whole reference and measured paths (static), their points per sample."""
+    # Sizes in UI points: the plane's units are radians, whose drawn scale depends on the zoom.
+    thin, dot = rr.Radius.ui_points(1.0), rr.Radius.ui_points(5.0)
+    span = float(np.nanmax(np.abs(np.r_[r1.ravel(), x1.ravel()]))) or 0.1  # rad
+    axes = [[[-span, 0.0], [span, 0.0]], [[0.0, -span], [0.0, span]]]
+    rec.log(
+        TIP_ANGLE_AXES,
+        rr.LineStrips2D(
+            axes,
+            radii=rr.Radius.ui_points(0.5),
+            colors=[(90, 90, 90)],
+            labels=["theta_a", "theta_b"],
+        ),
+        static=True,
+    )
+    rec.log(
+        TIP_ANGLE_REFERENCE,
+        rr.LineStrips2D([r1], radii=thin, colors=[_TRACK_COLORS["r1"]], labels=["r1"]),
+        static=True,
+    )
+    rec.log(
+        TIP_ANGLE_TRACE,
+        rr.LineStrips2D([x1], radii=thin, colors=[_TRACK_COLORS["x1"]], labels=["x1"]),
+        static=True,
+    )
+    for entity, path, name in ((TIP_ANGLE_TARGET, r1, "r1"), (TIP_ANGLE_TIP, x1, "x1")):
+        look = rr.Points2D.from_fields(radii=dot, colors=[_TRACK_COLORS[name]], labels=[name])
+        rec.log(entity, look, static=True)
+        rec.send_columns(entity, indexes=index, columns=rr.Points2D.columns(positions=path))
+
+
+def _log_run_2d(rec: rr.RecordingStream, model: mujoco.MjModel, run: _Run2D) -> None:
+    """Everything of one 2-DoF run into ``rec``: whole series per entity with send_columns."""
+    t = run.t
+    index = _indexes(np.arange(t.size), t)
+    rec.log(INFO, rr.TextDocument(run.info, media_type="text/markdown"), static=True)
+    _log_model(rec, model, link_poses(model, run.qpos), index)
+    for i, ax in enumerate(AXES):
+        tracking = {name: v[:, i] for name, v in run.tracking.items()}
+        _log_tracking(rec, f"{TRACKING}/{ax}", index, tracking, suffix=f" ({ax})")
+        z_hat = {name: z[:, i] for name, z in run.z_hat.items()}
+        _log_hysteresis(rec, f"{HYSTERESIS}/{ax}", index, run.z_true[:, i], z_hat, f" ({ax})")
+    _log_pressures(rec, index, run.pressures)
+    if run.command is not None:
+        for i, ax in enumerate(AXES):
+            entity, color = f"{PRESSURES}/command/{ax}", ((0, 0, 0), (120, 120, 120))[i]
+            _scalars(rec, entity, index, run.command[:, i], name=f"command A_{ax}", color=color)
+    if run.mode_codes is not None and run.mode_labels is not None:
+        _log_mode(rec, t, index, run.mode_codes, run.mode_labels)
+    _scalars(rec, CC_RESIDUAL, index, run.cc_residual, name="CC residual", color=(0, 0, 0))
+    _log_tip_angle(rec, index, run.tracking["r1"], run.tracking["x1"])
+
+
+# --- input checks and the writers ---------------------------------------------------------------
+def _pairs(name: str, value: Any, n: int) -> np.ndarray:
+    a = np.asarray(value, dtype=float)
+    if a.shape != (n, 2):
+        raise ValueError(f"{name} must have shape (T, 2) = ({n}, 2) (axes a, b), got {a.shape}")
+    return a
+
+
+def _check_run(
+    model: mujoco.MjModel, t: Any, qpos: Any, pressures: Any
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(t, qpos, pressures) as float arrays: t strictly increasing, qpos finite (T, nq)."""
+    t = _series("t", t, np.size(t), finite=True)
+    n = t.size
+    if n < 2 or not np.all(np.diff(t) > 0):
+        raise ValueError(f"t must hold >= 2 strictly increasing times, got {n} samples")
+    qpos = np.asarray(qpos, dtype=float)
+    if qpos.shape != (n, model.nq) or not np.all(np.isfinite(qpos)):
+        raise ValueError(
+            f"qpos must be finite with shape (T, nq) = ({n}, {model.nq}), got {qpos.shape}"
+        )
+    pressures = np.asarray(pressures, dtype=float)
+    if pressures.shape != (n, 3):
+        raise ValueError(f"pressures must have shape (T, 3) = ({n}, 3), got {pressures.shape}")
+    return t, qpos, pressures
+
+
+def _write(
+    path: str | Path,
+    bp: rrb.Blueprint,
+    log: Callable[[rr.RecordingStream], None],
+    *,
+    spawn: bool,
+    live: Callable[[rrb.Blueprint], rr.RecordingStream] | None,
+) -> Path:
+    """``log`` into the file at ``path`` (atomically), then into ``live(bp)``; ``spawn``: view."""
+    out = save_recording(path, log, default_blueprint=bp)
+    if live is not None:
+        rec = live(bp)
+        log(rec)
+        rec.flush()
+    if spawn:
+        open_viewer(out)
+    return out
 
 
 def write_recording(
@@ -478,21 +734,11 @@ def write_recording(
     ``rr.script_setup``) that the same run and blueprint are logged into once the file is written.
     Returns the path written.
     """
-    t = _series("t", t, np.size(t), finite=True)
+    t, qpos, pressures = _check_run(model, t, qpos, pressures)
     n = t.size
-    if n < 2 or not np.all(np.diff(t) > 0):
-        raise ValueError(f"t must hold >= 2 strictly increasing times, got {n} samples")
-    qpos = np.asarray(qpos, dtype=float)
-    if qpos.shape != (n, model.nq) or not np.all(np.isfinite(qpos)):
-        raise ValueError(
-            f"qpos must be finite with shape (T, nq) = ({n}, {model.nq}), got {qpos.shape}"
-        )
     tracking = {"r1": _series("r1", r1, n), "x1": _series("x1", x1, n)}
     if x1_true is not None:
         tracking["x1_true"] = _series("x1_true", x1_true, n)
-    pressures = np.asarray(pressures, dtype=float)
-    if pressures.shape != (n, 3):
-        raise ValueError(f"pressures must have shape (T, 3) = ({n}, 3), got {pressures.shape}")
     codes, labels = _modes(mode, n, mode_names)
     run = _Run(
         t=t,
@@ -515,14 +761,63 @@ def write_recording(
     bp = blueprint(
         z_hat_names=list(run.z_hat), spectrogram=run.spectrogram is not None, model=model
     )
-    out = save_recording(path, lambda rec: _log_run(rec, model, run), default_blueprint=bp)
-    if live is not None:
-        rec = live(bp)
-        _log_run(rec, model, run)
-        rec.flush()
-    if spawn:
-        open_viewer(out)
-    return out
+    return _write(path, bp, lambda rec: _log_run(rec, model, run), spawn=spawn, live=live)
+
+
+def write_recording_2d(
+    path: str | Path,
+    *,
+    model: mujoco.MjModel,
+    t: np.ndarray,
+    qpos: np.ndarray,
+    x1: np.ndarray,
+    r1: np.ndarray,
+    z_true: np.ndarray,
+    z_hat: Mapping[str, np.ndarray],
+    pressures: np.ndarray,
+    cc_residual: np.ndarray,
+    mode: np.ndarray | None = None,
+    mode_names: Sequence[str] | None = None,
+    command: np.ndarray | None = None,
+    x1_true: np.ndarray | None = None,
+    info: Mapping[str, Any] | None = None,
+    spawn: bool = False,
+    live: Callable[[rrb.Blueprint], rr.RecordingStream] | None = None,
+) -> Path:
+    """Write a rerun recording of one run of the 2-DoF twin (``Twin2D``), atomically.
+
+    Shapes, column 0 about axis a and column 1 about b: x1 / r1 (T, 2) rad (tip angles), z_true
+    and each z_hat (T, 2) N m, ``command`` (T, 2) bar and ``x1_true`` (T, 2) rad (optional); t
+    (T,) s, qpos (T, model.nq) rad (the dof = 2 model's hinge pairs), pressures (T, 3) bar,
+    cc_residual (T,) rad; ``mode`` (T,) ints (labelled by ``mode_names``) or strings, optional.
+    ``spawn`` and ``live`` as ``write_recording``'s. Returns the path written.
+    """
+    t, qpos, pressures = _check_run(model, t, qpos, pressures)
+    n = t.size
+    tracking = {"r1": _pairs("r1", r1, n), "x1": _pairs("x1", x1, n)}
+    if x1_true is not None:
+        tracking["x1_true"] = _pairs("x1_true", x1_true, n)
+    codes, labels = (None, None) if mode is None else _modes(mode, n, mode_names)
+    run = _Run2D(
+        t=t,
+        qpos=qpos,
+        tracking=tracking,
+        z_true=_pairs("z_true", z_true, n),
+        z_hat={str(k): _pairs(f"z_hat[{k!r}]", v, n) for k, v in z_hat.items()},
+        pressures=pressures,
+        command=None if command is None else _pairs("command", command, n),
+        mode_codes=codes,
+        mode_labels=labels,
+        cc_residual=_series("cc_residual", cc_residual, n),
+        info=_info_markdown(info, n, float(t[-1] - t[0]), title="SRM 2-DoF twin recording"),
+    )
+    bp = blueprint_2d(
+        z_hat_names=list(run.z_hat),
+        mode=codes is not None,
+        model=model,
+        tip_angles=np.concatenate([tracking["r1"], tracking["x1"]]),
+    )
+    return _write(path, bp, lambda rec: _log_run_2d(rec, model, run), spawn=spawn, live=live)
 
 
 def open_viewer(path: str | Path) -> bool:

@@ -9,16 +9,15 @@ over the rest of it: an edited or damaged one is refused rather than trusted.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import time
 from pathlib import Path
 from typing import Any
 
-from srm.experiments import files
+from srm.experiments import files, stages
 from srm.experiments.cli import add_common, load_common_params
 from srm.experiments.progress import header, snapshot, summary
-from srm.twin.atomic import FileCheck, atomic_write_json, seal_json
+from srm.experiments.stages import stage_key
 from srm.twin.params import SRMParams
 
 STAGE_OUTPUTS = {
@@ -27,37 +26,19 @@ STAGE_OUTPUTS = {
 }
 
 
-def stage_key(name: str, inputs: dict[str, Any]) -> str:
-    blob = json.dumps({"stage": name, **inputs}, sort_keys=True).encode()
-    return hashlib.sha256(blob).hexdigest()[:16]
-
-
 def write_manifest(out: Path, manifest: dict[str, Any]) -> None:
     """DIR/manifest.json, atomically, with its content digest."""
-    atomic_write_json(out / files.MANIFEST, seal_json(manifest))
+    stages.write_manifest(out / files.MANIFEST, manifest)
 
 
 def load_manifest(out: Path) -> dict[str, Any]:
     """DIR/manifest.json ({} when absent), refused when changed since written or malformed."""
-    path = out / files.MANIFEST
-    if not path.exists():
-        return {}
-    check = FileCheck(path, f"rerun with `srm reproduce --force --out {out}`")
-    manifest = check.read_sealed()
-    for name in STAGE_OUTPUTS:
-        if name in manifest:
-            entry = check.mapping(manifest[name], name, ("key",))
-            check.string(entry["key"], f"{name}.key")
-    if "timings" in manifest:
-        for k, v in check.mapping(manifest["timings"], "timings").items():
-            check.number(v, f"timings.{k}", lo=0.0)
-    return manifest
+    remedy = f"rerun with `srm reproduce --force --out {out}`"
+    return stages.load_manifest(out / files.MANIFEST, STAGE_OUTPUTS, remedy)
 
 
 def reusable(out: Path, manifest: dict[str, Any], name: str, key: str) -> bool:
-    return manifest.get(name, {}).get("key") == key and all(
-        (out / f).exists() for f in STAGE_OUTPUTS[name]
-    )
+    return stages.reusable(out, manifest, STAGE_OUTPUTS, name, key)
 
 
 def run_reproduce(
@@ -115,10 +96,23 @@ def run_reproduce(
 def configure(parser: argparse.ArgumentParser) -> None:
     add_common(parser)
     parser.add_argument("--force", action="store_true", help="rerun every stage")
+    parser.add_argument(
+        "--dof",
+        type=int,
+        choices=(1, 2),
+        default=1,
+        help="1: the paper's planar pipeline (default); 2: the same about two bending axes on "
+        "the 2-DoF twin (identification, data, networks, tracking of circles and figure-eights)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     from srm.experiments import identify, track, train
+
+    if args.dof == 2:
+        from srm.experiments import reproduce2d
+
+        return reproduce2d.run(args)
 
     t0 = time.perf_counter()
     params = load_common_params(args)
