@@ -85,7 +85,8 @@ class Case2D:
 
 
 def _duration(frequency: float, periods: float, least: float) -> float:
-    return max(periods / frequency, least)
+    """Whole seconds (a whole number of samples at any integer rate), at least ``periods``."""
+    return float(max(math.ceil(periods / frequency), least))
 
 
 def suite_2d(*, quick: bool) -> tuple[Case2D, ...]:
@@ -166,6 +167,13 @@ def run_identification_2d(params: SRMParams, out: Path, *, quick: bool, seed: in
     return atomic_write_json(out / files.IDENTIFICATION_2D, seal_json(data))
 
 
+def _data_job_2d(job: dict[str, Any]) -> Any:
+    """One band's 2-D data set (picklable in and out, for a worker process)."""
+    from srm.learn.dataset2d import generate_dataset_2d
+
+    return generate_dataset_2d(**job)
+
+
 def _train_job_2d(job: dict[str, Any]) -> dict[str, Any]:
     """One 2-D estimator (picklable in and out, for a worker process)."""
     from srm.learn.train import train_estimator_2d
@@ -186,7 +194,7 @@ def run_training_2d(
 ) -> dict[str, Any]:
     """Both bands' 2-D data and networks -> data_2d/, estimators_2d/, training_2d.json."""
     from srm.learn.bands import PAPER_BANDS
-    from srm.learn.dataset2d import generate_dataset_2d, save_dataset_2d
+    from srm.learn.dataset2d import save_dataset_2d
     from srm.learn.estimator import (
         EstimatorConfig2D,
         LSTMEstimator2D,
@@ -197,26 +205,35 @@ def run_training_2d(
 
     prof: Profile = QUICK_2D if quick else DEFAULT_2D
     plant = files.load_identification_2d(out, params, quick=quick)
-    data = {}
+    jobs_data = [
+        {
+            "params": params,
+            "plant": plant,
+            "band": band,
+            "kind": KIND,
+            "n_runs": prof.n_runs,
+            "n_held_out": prof.n_held_out,
+            "duration": prof.duration,
+            "seed": seed,
+            "eq5_form": EQ5_FORM,
+            "eq5_window": EQ5_WINDOW,
+        }
+        for band in BANDS_2D
+    ]
+    side = "side by side in 2 processes" if parallel else "one after the other"
     t0 = time.perf_counter()
-    for band in BANDS_2D:
-        with stage(
-            f"data 2-D: {band}, {prof.n_runs} open-loop runs of {prof.duration:g} s, "
-            f"{PAPER_BANDS[band].excitation} on each axis"
-        ):
-            data[band] = generate_dataset_2d(
-                params,
-                plant,
-                band=band,
-                kind=KIND,
-                n_runs=prof.n_runs,
-                n_held_out=prof.n_held_out,
-                duration=prof.duration,
-                seed=seed,
-                eq5_form=EQ5_FORM,
-                eq5_window=EQ5_WINDOW,
-            )
-            save_dataset_2d(data[band], out / files.DATA_2D_DIR / band)
+    with stage(
+        f"data 2-D: {', '.join(BANDS_2D)}, {prof.n_runs} open-loop runs of {prof.duration:g} s "
+        f"each ({', '.join(PAPER_BANDS[b].excitation for b in BANDS_2D)} on each axis), {side}"
+    ):
+        made = (
+            run_in_workers(_data_job_2d, jobs_data)
+            if parallel
+            else [_data_job_2d(j) for j in jobs_data]
+        )
+        data = dict(zip(BANDS_2D, made, strict=True))
+        for band, ds in data.items():
+            save_dataset_2d(ds, out / files.DATA_2D_DIR / band)
     data_wall = time.perf_counter() - t0
     config = EstimatorConfig2D()
     train_cfg = TrainConfig(
@@ -238,7 +255,6 @@ def run_training_2d(
         }
         for band, ds in data.items()
     ]
-    side = "side by side in 2 processes" if parallel else "one after the other"
     t0 = time.perf_counter()
     with stage(f"train 2-D: the {' and '.join(BANDS_2D)} networks, {prof.epochs} epochs, {side}"):
         results = (
@@ -427,8 +443,8 @@ def tracking_figure(
     cases: tuple[Case2D, ...],
     rate: float,
 ) -> Path:
-    """Tip-angle space, one panel per reference: the command, and the baseline's and the
-    multi-modal scheme's sensor paths."""
+    """Tip-angle space, one panel per reference: the command, and the sensor paths of the
+    baseline, the high-omega network and the multi-modal scheme."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -443,8 +459,9 @@ def tracking_figure(
         x1, r1 = histories[("baseline", case.name)]
         ax.plot(r1[:, 0], r1[:, 1], color="0.5", lw=1.0, label="command")
         ax.plot(x1[:, 0], x1[:, 1], color="C0", lw=0.8, label="baseline")
-        x1m, _ = histories[("multi_modal", case.name)]
-        ax.plot(x1m[:, 0], x1m[:, 1], color="C3", lw=0.8, label="multi-modal")
+        for scheme, color in (("high_omega", "C2"), ("multi_modal", "C3")):
+            x1s, _ = histories[(scheme, case.name)]
+            ax.plot(x1s[:, 0], x1s[:, 1], color=color, lw=0.8, label=scheme.replace("_", "-"))
         ax.set_title(case.name, fontsize=9)
         ax.set_aspect("equal", adjustable="datalim")
         ax.set_xlabel(r"$\theta_a$ (rad)")
