@@ -15,10 +15,11 @@ lifted onto a fixed bending plane (``lift_reference``).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import ClassVar, cast
+from typing import ClassVar, TypeVar, cast
 
 import numpy as np
 
@@ -351,6 +352,28 @@ def sine_reference(
     r3 = amplitude * (ddw * s + 2.0 * dw * w0 * c - w * w0**2 * s)
     raw = offset + amplitude * s  # the fade-in is the controller's, not the command's
     return Reference(rate, r1, r2, r3, (Segment(name, 0, n),), commanded=raw)
+
+
+SampledT = TypeVar("SampledT", bound=_Sampled)
+
+
+def preview_reference(reference: SampledT, seconds: float) -> SampledT:
+    """The reference the law tracks, advanced by ``seconds`` of preview: r_i(t_k + d) for r1, r2,
+    r3 (d rounded to whole samples; past the end, the last sample held), with the commanded
+    reference and the segments unchanged, so the RMSE is still taken against what was commanded.
+    A lab that knows its reference in advance (as the paper's offline classifier assumes) can
+    give its loop this lead over its own response time; it needs no model of the plant."""
+    d = _nonnegative("preview", seconds)
+    m = round(d * reference.rate)
+    n = reference.r1.shape[0]
+    idx = np.minimum(np.arange(n) + m, n - 1)
+    return dataclasses.replace(
+        reference,
+        r1=reference.r1[idx],
+        r2=reference.r2[idx],
+        r3=reference.r3[idx],
+        commanded=reference.commanded,
+    )
 
 
 def concatenate(*refs: Reference) -> Reference:

@@ -288,3 +288,34 @@ def test_mask_and_rmse_take_every_segment_of_a_name() -> None:
 def test_bad_new_references_give_clear_errors(make, match: str) -> None:
     with pytest.raises(ValueError, match=match):
         make()
+
+
+# --- preview ----------------------------------------------------------------------------------
+
+
+def test_a_previewed_sine_is_the_sine_ahead_and_is_scored_against_the_same_command() -> None:
+    """r_i(t_k + d) exactly where t_k + d lies inside the reference (a sine without fade: its
+    closed form), the last sample held past the end; the command and segments unchanged, and a
+    zero preview is the reference itself."""
+    from srm.control.references import preview_reference
+
+    ref = sine_reference(0.3, 0.2, duration=10.0, fade_in=0.0)
+    ahead = preview_reference(ref, 0.4)  # 10 samples at 25 Hz
+    t = np.arange(ref.n) / ref.rate
+    w = 2 * np.pi * 0.2
+    inner = t + 0.4 < t[-1]
+    np.testing.assert_allclose(ahead.r1[inner], 0.3 * np.sin(w * (t[inner] + 0.4)), atol=1e-12)
+    np.testing.assert_allclose(ahead.r2[inner], 0.3 * w * np.cos(w * (t[inner] + 0.4)), atol=1e-12)
+    assert np.all(ahead.r1[~inner] == ref.r1[-1])
+    assert np.array_equal(ahead.commanded, ref.commanded) and ahead.segments == ref.segments
+    same = preview_reference(ref, 0.0)
+    assert np.array_equal(same.r1, ref.r1) and np.array_equal(same.r3, ref.r3)
+
+
+def test_preview_needs_a_finite_nonnegative_time() -> None:
+    from srm.control.references import preview_reference
+
+    ref = sine_reference(0.3, 0.2, duration=4.0)
+    for bad in (-0.1, float("nan"), "0.4"):
+        with pytest.raises(ValueError, match="preview"):
+            preview_reference(ref, bad)  # type: ignore[arg-type]
