@@ -48,7 +48,17 @@ import numpy as np
 from srm.experiments import files
 from srm.experiments.progress import header, snapshot, stage, summary
 from srm.experiments.stages import load_manifest, reusable, stage_key, write_manifest
-from srm.experiments.train import DEFAULT, EQ5_FORM, EQ5_WINDOW, QUICK, Profile, run_in_workers
+from srm.experiments.train import (
+    DEFAULT,
+    EQ5_FORM,
+    EQ5_WINDOW,
+    QUICK,
+    Profile,
+    final_loss,
+    held_out_validation,
+    run_in_workers,
+    train_job,
+)
 from srm.twin.atomic import atomic_write, atomic_write_json, seal_json
 from srm.twin.params import SRMParams
 
@@ -174,21 +184,6 @@ def _data_job_2d(job: dict[str, Any]) -> Any:
     return generate_dataset_2d(**job)
 
 
-def _train_job_2d(job: dict[str, Any]) -> dict[str, Any]:
-    """One 2-D estimator (picklable in and out, for a worker process)."""
-    from srm.learn.train import train_estimator_2d
-
-    res = train_estimator_2d(
-        job["features"],
-        job["target"],
-        normalisation=job["normalisation"],
-        config=job["config"],
-        train=job["train"],
-        desc=job["band"],
-    )
-    return {"state_dict": res.model.state_dict(), "losses": res.losses, "wall": res.wall_time}
-
-
 def run_training_2d(
     params: SRMParams, out: Path, *, quick: bool, seed: int, parallel: bool
 ) -> dict[str, Any]:
@@ -201,7 +196,7 @@ def run_training_2d(
         Normalisation,
         save_checkpoint,
     )
-    from srm.learn.train import TrainConfig, evaluate, plot_loss
+    from srm.learn.train import TrainConfig, plot_loss
 
     prof: Profile = QUICK_2D if quick else DEFAULT_2D
     plant = files.load_identification_2d(out, params, quick=quick)
@@ -252,14 +247,13 @@ def run_training_2d(
             "normalisation": Normalisation.from_dict(ds.normalisation),
             "config": config,
             "train": train_cfg,
+            "dof": 2,
         }
         for band, ds in data.items()
     ]
     t0 = time.perf_counter()
     with stage(f"train 2-D: the {' and '.join(BANDS_2D)} networks, {prof.epochs} epochs, {side}"):
-        results = (
-            run_in_workers(_train_job_2d, jobs) if parallel else [_train_job_2d(j) for j in jobs]
-        )
+        results = run_in_workers(train_job, jobs) if parallel else [train_job(j) for j in jobs]
     train_wall = time.perf_counter() - t0
     report: dict[str, Any] = {
         "seed": seed,
@@ -277,19 +271,12 @@ def run_training_2d(
         model = LSTMEstimator2D(config, job["normalisation"])
         model.load_state_dict(res["state_dict"])
         model.eval()
-        validation = {}
-        for other, ds in data.items():
-            held = list(ds.held_out)
-            feats = ds.features(config.features, ds.held_out)
-            validation[other] = {
-                f"vs_{ref}": evaluate(model, feats, getattr(ds, ref)[held], warmup=prof.warmup)
-                for ref in ("z_star", "z_true")
-            }
+        validation = held_out_validation(model, data, warmup=prof.warmup, refs=("z_star", "z_true"))
         losses = res["losses"]
         metrics = {
-            "final_loss": float(np.mean(losses[-max(1, len(losses) // 100) :])),
+            "final_loss": final_loss(losses),
             "epochs": prof.epochs,
-            "wall_time_s": res["wall"],
+            "wall_time_s": res["wall_time"],
             "validation": validation,
         }
         save_checkpoint(

@@ -34,7 +34,13 @@ from srm.experiments.progress import header, snapshot, stage, summary
 from srm.learn.dataset import BANDS, Dataset, generate_dataset, save_dataset
 from srm.learn.estimator import EstimatorConfig, Normalisation, save_checkpoint
 from srm.learn.targets import nrmse, reconstruct_hysteresis
-from srm.learn.train import TrainConfig, evaluate, plot_loss, train_estimator
+from srm.learn.train import (
+    TrainConfig,
+    evaluate,
+    plot_loss,
+    train_estimator,
+    train_estimator_2d,
+)
 from srm.twin.atomic import atomic_write_json
 from srm.twin.params import SRMParams
 
@@ -84,18 +90,20 @@ EQ5_FORM = "filtered"  # reconstruct_hysteresis: the printed form rings at 25 Hz
 EQ5_WINDOW = 8
 
 
-def _train_job(job: dict[str, Any]) -> dict[str, Any]:
-    """One estimator (picklable in and out, for a worker process)."""
-    res = train_estimator(
+def train_job(job: dict[str, Any]) -> dict[str, Any]:
+    """One estimator, planar or (``job["dof"]`` 2) 2-D (picklable in and out, for a worker
+    process)."""
+    trainer = train_estimator_2d if job.get("dof", 1) == 2 else train_estimator
+    res = trainer(
         job["features"],
         job["target"],
-        weight=job["weight"],
+        weight=job.get("weight"),
         normalisation=job["normalisation"],
         config=job["config"],
         train=job["train"],
-        progress=job["progress"],
+        progress=job.get("progress", False),
         desc=job["band"],
-        position=job["position"],
+        position=job.get("position", 0),
     )
     return {
         "state_dict": res.model.state_dict(),
@@ -185,10 +193,31 @@ def run_in_workers(fn: Callable[[_T], _R], items: Sequence[_T]) -> list[_R]:
     return results
 
 
+def held_out_validation(
+    model: Any, data: dict[str, Any], *, warmup: int, refs: tuple[str, ...]
+) -> dict[str, dict[str, float]]:
+    """NRMSE of ``model`` on every data set's held-out runs (whole runs from a zero state, less
+    ``warmup`` samples) against each of ``refs`` (the data set's z arrays), per data set."""
+    out = {}
+    for name, ds in data.items():
+        held = list(ds.held_out)
+        feats = ds.features(model.config.features, ds.held_out)
+        out[name] = {
+            f"vs_{ref}": evaluate(model, feats, getattr(ds, ref)[held], warmup=warmup)
+            for ref in refs
+        }
+    return out
+
+
+def final_loss(losses: np.ndarray) -> float:
+    """The mean loss of the last 1% of epochs (at least one)."""
+    return float(np.mean(losses[-max(1, len(losses) // 100) :]))
+
+
 def _run_jobs(jobs: list[dict[str, Any]], *, parallel: bool) -> list[dict[str, Any]]:
     if not parallel:
-        return [_train_job(j) for j in jobs]
-    return run_in_workers(_train_job, jobs)
+        return [train_job(j) for j in jobs]
+    return run_in_workers(train_job, jobs)
 
 
 def run_training(
@@ -350,18 +379,12 @@ def run_training(
         model = LSTMEstimator(config, job["normalisation"])
         model.load_state_dict(res["state_dict"])
         model.eval()
-        validation = {}
-        for other, ds in data.items():
-            held = list(ds.held_out)
-            feats = ds.features(config.features, ds.held_out)
-            validation[other] = {
-                f"vs_{ref}": evaluate(model, feats, getattr(ds, ref)[held], warmup=prof.warmup)
-                for ref in ("z_star", "z_true", "z_true_rel")
-            }
+        validation = held_out_validation(
+            model, data, warmup=prof.warmup, refs=("z_star", "z_true", "z_true_rel")
+        )
         losses = res["losses"]
-        tail = max(1, len(losses) // 100)
         metrics = {
-            "final_loss": float(np.mean(losses[-tail:])),
+            "final_loss": final_loss(losses),
             "last_loss": float(losses[-1]),
             "epochs": prof.epochs,
             "wall_time_s": res["wall_time"],
