@@ -104,7 +104,7 @@ class LearnedEstimator2D(LearnedEstimator):
 
         return cls(StreamingEstimator2D.from_checkpoint(path), name=name or Path(path).stem)
 
-    def step(self, x1: Any, x2: Any, tau: Any) -> Any:  # type: ignore[override]
+    def step(self, x1: Any, x2: Any, tau: Any) -> Any:
         out = self._step(x1, x2, tau) if self.takes_tau else self._step(x1, x2)
         return np.asarray(out, dtype=float)
 

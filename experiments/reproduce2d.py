@@ -40,6 +40,7 @@ import argparse
 import math
 import os
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -67,7 +68,9 @@ SCHEMES_2D = ("baseline", "low_omega", "high_omega", "multi_modal")
 KIND = "per_axis"  # excitation_2d: why, in the module docstring
 EPOCHS_2D = 2000  # the budget's, not Table I's 5000 (module docstring)
 DEFAULT_2D = replace(DEFAULT, epochs=EPOCHS_2D)
-QUICK_2D = QUICK
+# --quick: the planar quick profile with two runs of 60 s per band and 400 epochs (the suite's
+# test of the pipeline, not of what it learns)
+QUICK_2D = replace(QUICK, n_runs=2, duration=60.0, epochs=400)
 STAGE_OUTPUTS_2D = {
     "identify": (files.IDENTIFICATION_2D,),
     "train": (files.TRAINING_2D, *(f"{files.ESTIMATORS_2D_DIR}/{b}.pt" for b in BANDS_2D)),
@@ -85,13 +88,13 @@ class Case2D:
     def build(self, rate: float) -> Any:
         from srm.control import references as refs
 
-        make = {
+        make: dict[str, Callable[..., Any]] = {
             "circle": refs.circle_reference,
             "ellipse": refs.ellipse_reference,
             "figure_eight": refs.figure_eight_reference,
             "rotating_steps": refs.rotating_steps_reference,
-        }[self.kind]
-        return make(**self.options, rate=rate, name=self.name)
+        }
+        return make[self.kind](**self.options, rate=rate, name=self.name)
 
 
 def _duration(frequency: float, periods: float, least: float) -> float:

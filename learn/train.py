@@ -253,7 +253,9 @@ def _progress(total: int, *, desc: str, position: int, enabled: bool):
     )
 
 
-def evaluate(model: LSTMEstimator, features: np.ndarray, ref: np.ndarray, *, warmup: int) -> float:
+def evaluate(
+    model: LSTMEstimator | LSTMEstimator2D, features: np.ndarray, ref: np.ndarray, *, warmup: int
+) -> float:
     """NRMSE of hat z over whole runs (runs, samples, F) from a zero state, less the first
     ``warmup`` samples of each run."""
     z = model.predict(features)

@@ -249,6 +249,8 @@ def test_zero_estimator_and_make_controller_2d() -> None:
     lo = make_controller_2d("low_omega", PerAxisModel2D(MODEL), estimators={"low_omega": est})
     assert lo.estimator is est and lo.name == "low_omega"
     with pytest.raises(ValueError, match="scheme must be one of"):
+        make_controller_2d("multi_band", PerAxisModel2D(MODEL))
+    with pytest.raises(ValueError, match="needs the reference"):
         make_controller_2d("multi_modal", PerAxisModel2D(MODEL))
     with pytest.raises(ValueError, match="needs an estimator 'high_omega'"):
         make_controller_2d("high_omega", PerAxisModel2D(MODEL))

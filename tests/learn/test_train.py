@@ -103,19 +103,19 @@ def test_loss_curve_png(tmp_path):
 
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
-    """``srm identify`` and ``srm train`` with the default profile and seed, trained for half of
-    Table I's 5000 epochs (about 3 minutes on 2 cores instead of 5, to keep the suite under 15):
-    the criteria are about the default data and network, so they are tested on those. At 2500
-    epochs the validation NRMSE is within about 10% of 5000 epochs' (the trade-off study), and
-    the criteria hold as they do at 5000 (seed 0, against z_true_rel: each network 0.36 and 0.30
-    on its own band, 0.73 and 0.77 on the other). ``srm reproduce --quick`` covers the quick
-    profile end to end."""
+    """``srm identify`` and ``srm train`` with the default profile and seed, trained for 1500 of
+    Table I's 5000 epochs (to keep the suite under 15 minutes on 2 cores): the criteria are about
+    the default data and network, so they are tested on those. The trade-off study's 5-unit
+    networks reach within 10-35% of 5000 epochs' validation NRMSE by 1000-2500 epochs; at 1500
+    the criteria hold here as at 5000 (seed 0, against z_true_rel: 0.44 and 0.30 on each
+    network's own band, 0.51 and 0.73 on the other's; the threshold is 0.5). ``srm reproduce
+    --quick`` covers the quick profile end to end."""
     from srm.experiments.cli import main
 
     out = tmp_path_factory.mktemp("train")
     assert main(["identify", "--out", str(out), "--seed", "0", "--no-progress"]) == 0
     ident = out / "identification.json"
-    args = ["train", "--out", str(out), "--seed", "0", "--plant", str(ident), "--epochs", "2500"]
+    args = ["train", "--out", str(out), "--seed", "0", "--plant", str(ident), "--epochs", "1500"]
     assert main(args) == 0
     return out, json.loads((out / "training.json").read_text())
 
