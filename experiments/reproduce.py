@@ -16,7 +16,7 @@ from typing import Any
 
 from srm.experiments import files, stages
 from srm.experiments.cli import add_common, load_common_params
-from srm.experiments.progress import header, snapshot, summary
+from srm.experiments.progress import snapshot, summary
 from srm.experiments.stages import stage_key
 from srm.twin.params import SRMParams
 
@@ -37,10 +37,6 @@ def load_manifest(out: Path) -> dict[str, Any]:
     return stages.load_manifest(out / files.MANIFEST, STAGE_OUTPUTS, remedy)
 
 
-def reusable(out: Path, manifest: dict[str, Any], name: str, key: str) -> bool:
-    return stages.reusable(out, manifest, STAGE_OUTPUTS, name, key)
-
-
 def run_reproduce(
     params: SRMParams,
     out: Path,
@@ -59,30 +55,36 @@ def run_reproduce(
     base = {"params": params.digest(), "quick": quick, "seed": seed}
     timings: dict[str, float] = {}
 
+    path = out / files.MANIFEST
     key = stage_key("identify", base)
     t0 = time.perf_counter()
-    if reusable(out, manifest, "identify", key):
-        header(f"identify: reusing {out / files.IDENTIFICATION} (same parameters, profile, seed)")
-    else:
-        # Forget the old entry first: a stage that fails half way must not look reusable.
-        manifest.pop("identify", None)
-        manifest.pop("train", None)
-        write_manifest(out, manifest)
-        run_identification(params, out, quick=quick, seed=seed)
-        manifest["identify"] = {"key": key}
-        write_manifest(out, manifest)
+    stages.run_stage(
+        out,
+        path,
+        manifest,
+        STAGE_OUTPUTS,
+        "identify",
+        key,
+        lambda: run_identification(params, out, quick=quick, seed=seed),
+        reused=f"identify: reusing {out / files.IDENTIFICATION} (same parameters, profile, seed)",
+        downstream=("train",),
+    )
     timings["identify_s"] = time.perf_counter() - t0
 
     key = stage_key("train", {**base, "upstream": manifest["identify"]["key"]})
     t0 = time.perf_counter()
-    if reusable(out, manifest, "train", key):
-        header(f"train: reusing {out / files.ESTIMATORS_DIR} (same inputs as its identification)")
-    else:
-        manifest.pop("train", None)
-        write_manifest(out, manifest)
-        run_training(params, out, identification=out / files.IDENTIFICATION, quick=quick, seed=seed)
-        manifest["train"] = {"key": key}
-        write_manifest(out, manifest)
+    stages.run_stage(
+        out,
+        path,
+        manifest,
+        STAGE_OUTPUTS,
+        "train",
+        key,
+        lambda: run_training(
+            params, out, identification=out / files.IDENTIFICATION, quick=quick, seed=seed
+        ),
+        reused=f"train: reusing {out / files.ESTIMATORS_DIR} (same inputs as its identification)",
+    )
     timings["train_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()

@@ -47,8 +47,8 @@ from typing import Any
 
 import numpy as np
 from srm.experiments import files
-from srm.experiments.progress import header, snapshot, stage, summary
-from srm.experiments.stages import load_manifest, reusable, stage_key, write_manifest
+from srm.experiments.progress import snapshot, stage, summary
+from srm.experiments.stages import load_manifest, run_stage, stage_key, write_manifest
 from srm.experiments.train import (
     DEFAULT,
     EQ5_FORM,
@@ -199,7 +199,7 @@ def run_training_2d(
         Normalisation,
         save_checkpoint,
     )
-    from srm.learn.train import TrainConfig, plot_loss
+    from srm.learn.train import plot_loss
 
     prof: Profile = QUICK_2D if quick else DEFAULT_2D
     plant = files.load_identification_2d(out, params, quick=quick)
@@ -234,14 +234,7 @@ def run_training_2d(
             save_dataset_2d(ds, out / files.DATA_2D_DIR / band)
     data_wall = time.perf_counter() - t0
     config = EstimatorConfig2D()
-    train_cfg = TrainConfig(
-        epochs=prof.epochs,
-        batch_size=prof.batch_size,
-        window=prof.window,
-        warmup=prof.warmup,
-        lr=prof.lr,
-        seed=seed,
-    )
+    train_cfg = prof.train_config(seed)
     jobs = [
         {
             "band": band,
@@ -309,12 +302,13 @@ def _track_job(job: dict[str, Any]) -> dict[str, Any]:
     out = Path(job["out"])
     plant = files.load_identification_2d(out, params, quick=job["quick"])
     reference = case.build(params.sensor.rate)
+    # loaded once: each controller resets the estimators it is built with
+    estimators = {
+        band: LearnedEstimator2D.from_checkpoint(files.checkpoint_path_2d(out, band), name=band)
+        for band in BANDS_2D
+    }
     out_rows = []
     for scheme in job["schemes"]:
-        estimators = {
-            band: LearnedEstimator2D.from_checkpoint(files.checkpoint_path_2d(out, band), name=band)
-            for band in BANDS_2D
-        }
         controller = make_controller_2d(
             scheme,
             plant,
@@ -511,27 +505,31 @@ def run_reproduce_2d(
 
     key = stage_key("identify", base)
     t0 = time.perf_counter()
-    if reusable(out, manifest, STAGE_OUTPUTS_2D, "identify", key):
-        header(f"identify 2-D: reusing {out / files.IDENTIFICATION_2D}")
-    else:
-        manifest.pop("identify", None)
-        manifest.pop("train", None)
-        write_manifest(path, manifest)
-        run_identification_2d(params, out, quick=quick, seed=seed)
-        manifest["identify"] = {"key": key}
-        write_manifest(path, manifest)
+    run_stage(
+        out,
+        path,
+        manifest,
+        STAGE_OUTPUTS_2D,
+        "identify",
+        key,
+        lambda: run_identification_2d(params, out, quick=quick, seed=seed),
+        reused=f"identify 2-D: reusing {out / files.IDENTIFICATION_2D}",
+        downstream=("train",),
+    )
     timings["identify_s"] = time.perf_counter() - t0
 
     key = stage_key("train", {**base, "upstream": manifest["identify"]["key"]})
     t0 = time.perf_counter()
-    if reusable(out, manifest, STAGE_OUTPUTS_2D, "train", key):
-        header(f"train 2-D: reusing {out / files.ESTIMATORS_2D_DIR}")
-    else:
-        manifest.pop("train", None)
-        write_manifest(path, manifest)
-        run_training_2d(params, out, quick=quick, seed=seed, parallel=parallel)
-        manifest["train"] = {"key": key}
-        write_manifest(path, manifest)
+    run_stage(
+        out,
+        path,
+        manifest,
+        STAGE_OUTPUTS_2D,
+        "train",
+        key,
+        lambda: run_training_2d(params, out, quick=quick, seed=seed, parallel=parallel),
+        reused=f"train 2-D: reusing {out / files.ESTIMATORS_2D_DIR}",
+    )
     timings["train_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()

@@ -6,9 +6,11 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from srm.experiments.progress import header
 from srm.twin.atomic import FileCheck, atomic_write_json, seal_json
 
 
@@ -48,3 +50,29 @@ def reusable(
     return manifest.get(name, {}).get("key") == key and all(
         (out / f).exists() for f in stages[name]
     )
+
+
+def run_stage(
+    out: Path,
+    path: Path,
+    manifest: dict[str, Any],
+    stages: dict[str, tuple[str, ...]],
+    name: str,
+    key: str,
+    run: Callable[[], Any],
+    *,
+    reused: str,
+    downstream: Sequence[str] = (),
+) -> None:
+    """Stage ``name``: reused (printing ``reused``) when ``reusable``, else run. Its entry and
+    those of the ``downstream`` stages are forgotten in the manifest at ``path`` before it runs,
+    so a stage that fails half way never looks reusable; its ``key`` is recorded once it is done."""
+    if reusable(out, manifest, stages, name, key):
+        header(reused)
+        return
+    for stage_name in (name, *downstream):
+        manifest.pop(stage_name, None)
+    write_manifest(path, manifest)
+    run()
+    manifest[name] = {"key": key}
+    write_manifest(path, manifest)

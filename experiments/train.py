@@ -58,6 +58,17 @@ class Profile:
     warmup: int  # samples per window (and per held-out run) left out of the loss / metrics
     lr: float  # Adam initial learning rate (cosine decay to 5%)
 
+    def train_config(self, seed: int) -> TrainConfig:
+        """The optimiser settings of this profile, seeded."""
+        return TrainConfig(
+            epochs=self.epochs,
+            batch_size=self.batch_size,
+            window=self.window,
+            warmup=self.warmup,
+            lr=self.lr,
+            seed=seed,
+        )
+
 
 # Default: 5 x 4 min = 20 min of training data per band (about 300 step redraws, 300 sine half
 # periods), plus 2 x 4 min held out; 5000 epochs of 60 windows of 20 s (Table I).
@@ -279,14 +290,7 @@ def run_training(
     data_wall = time.perf_counter() - t0
 
     config = EstimatorConfig()  # Table I
-    train_cfg = TrainConfig(
-        epochs=prof.epochs,
-        batch_size=prof.batch_size,
-        window=prof.window,
-        warmup=prof.warmup,
-        lr=prof.lr,
-        seed=seed,
-    )
+    train_cfg = prof.train_config(seed)
     jobs: list[dict[str, Any]] = []
     for position, (band, ds) in enumerate(data.items()):
         runs = list(ds.train_runs)
